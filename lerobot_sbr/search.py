@@ -1,0 +1,240 @@
+"""Backward state-based search (paper eq. 4-8, method.md "Backward search")."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+
+from lerobot_sbr.errors import SBRError
+
+SearchMode = Literal["literal", "trace"]
+SEARCH_MODES: tuple[str, ...] = ("literal", "trace")
+NOT_RETRIEVED = -1
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Parameters of the backward search.
+
+    Attributes:
+        delta: δ in [0, 1): a frame is reached when F > δ.
+        k: K >= 1, the number of search steps.
+        gamma: γ in (0, 1]: a frame retrieved at step k gets weight γ^k.
+        mode: ``literal`` (eq. 4-8 as written) or ``trace`` (segments extended without holes).
+        query_chunk: Imperfect frames per distance block.
+        reference_chunk: Reference frames per distance block (a block holds query x reference floats).
+        device: Torch device for the distance computations.
+        dtype: ``float32`` or ``float64`` for the distance computations.
+    """
+
+    delta: float = 0.95
+    k: int = 10
+    gamma: float = 0.9
+    mode: SearchMode = "trace"
+    query_chunk: int = 8192
+    reference_chunk: int = 8192
+    device: str = "cpu"
+    dtype: str = "float32"
+
+    def validate(self) -> None:
+        """Raises :class:`SBRError` naming the parameter out of range."""
+        if not 0 <= self.delta < 1:
+            raise SBRError(f"δ (--delta) must be in [0, 1), got {self.delta}. Values near 1 are typical (0.9-0.99).")
+        if int(self.k) != self.k or self.k < 1:
+            raise SBRError(f"K (--k) must be an integer >= 1, got {self.k}.")
+        if not 0 < self.gamma <= 1:
+            raise SBRError(f"γ (--gamma) must be in (0, 1], got {self.gamma}.")
+        if self.mode not in SEARCH_MODES:
+            raise SBRError(f"Unknown search mode {self.mode!r}; choose one of {', '.join(SEARCH_MODES)}.")
+        if self.query_chunk < 1 or self.reference_chunk < 1:
+            raise SBRError("Chunk sizes must be >= 1.")
+        if self.dtype not in ("float32", "float64"):
+            raise SBRError(f"dtype must be float32 or float64, got {self.dtype!r}.")
+
+
+@dataclass
+class SearchResult:
+    """Outcome of the backward search over the imperfect frames.
+
+    Attributes:
+        step: Retrieval step of each imperfect frame, ``NOT_RETRIEVED`` (-1) when not retrieved; shape (N_o,).
+        weight: γ^step for retrieved frames, 0 otherwise; shape (N_o,).
+        f_values: F_k of every imperfect frame at every step run; shape (steps_run, N_o).
+        radius: The latent radius r = d_max - δ (d_max - d_min) that δ fixes.
+        d_min: Smallest distance of an imperfect frame to the expert set.
+        d_max: Largest such distance.
+        counts: Frames retrieved at each step run (the last may be 0 when the search stopped early).
+        reached_counts: Frames reached (F > δ) among the candidates' successors at each step.
+        expert_like: Frames with F_0 > δ (within r of the expert set itself); shape (N_o,).
+        seconds: Wall time per phase.
+    """
+
+    step: np.ndarray
+    weight: np.ndarray
+    f_values: np.ndarray
+    radius: float
+    d_min: float
+    d_max: float
+    counts: list[int]
+    reached_counts: list[int]
+    expert_like: np.ndarray
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def retrieved(self) -> np.ndarray:
+        """Boolean mask of retrieved imperfect frames."""
+        return self.step != NOT_RETRIEVED
+
+    @property
+    def num_retrieved(self) -> int:
+        """Total number of retrieved frames."""
+        return int(self.retrieved.sum())
+
+
+def nearest_distances(
+    queries: torch.Tensor,
+    references: torch.Tensor,
+    query_chunk: int = 8192,
+    reference_chunk: int = 8192,
+    out: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Euclidean distance from each query to its nearest reference, block by block.
+
+    Memory is bounded by one (query_chunk x reference_chunk) block; the full matrix is never built.
+
+    Args:
+        queries: Shape (N, D).
+        references: Shape (M, D), M >= 1.
+        query_chunk: Queries per block.
+        reference_chunk: References per block.
+        out: Optional running minimum of shape (N,) to update in place (the incremental search update).
+
+    Returns:
+        Shape (N,) tensor of nearest distances (``out`` when given).
+    """
+    if len(references) == 0:
+        raise SBRError("The reference set is empty; select at least one expert episode.")
+    if out is None:
+        out = torch.full((len(queries),), float("inf"), dtype=queries.dtype, device=queries.device)
+    for i in range(0, len(queries), query_chunk):
+        q = queries[i : i + query_chunk]
+        best = out[i : i + query_chunk]
+        for j in range(0, len(references), reference_chunk):
+            block = torch.cdist(q, references[j : j + reference_chunk], compute_mode="use_mm_for_euclid_dist")
+            torch.minimum(best, block.min(dim=1).values, out=best)
+    return out
+
+
+def predecessor_valid(episode_index: np.ndarray) -> np.ndarray:
+    """True for frames whose previous row is the previous frame of the same episode (``t - 1 >= 0``)."""
+    episode_index = np.asarray(episode_index)
+    valid = np.zeros(len(episode_index), dtype=bool)
+    valid[1:] = episode_index[1:] == episode_index[:-1]
+    return valid
+
+
+def backward_search(
+    expert_latents: np.ndarray | torch.Tensor,
+    imperfect_latents: np.ndarray | torch.Tensor,
+    imperfect_episode_index: np.ndarray,
+    config: SearchConfig,
+) -> SearchResult:
+    """Runs the K-step backward search from the expert states through the imperfect episodes.
+
+    S⁺ and S⁻ (so d_min, d_max and the radius) are measured once, against the expert set, and kept for
+    all steps. Each step's distances to the growing reference set are updated with the newly retrieved
+    frames only, so the whole search costs about |D_o| x (|D_e| + |D_u|) distances.
+
+    Args:
+        expert_latents: Embeddings of the expert frames, shape (N_e, D).
+        imperfect_latents: Embeddings of the imperfect frames, shape (N_o, D), each episode's frames
+            contiguous and in time order.
+        imperfect_episode_index: Episode of each imperfect frame, shape (N_o,).
+        config: δ, K, γ, the mode and the compute settings.
+
+    Returns:
+        The per-frame retrieval step and weight, F per step, the radius and per-step counts.
+    """
+    config.validate()
+    dtype = getattr(torch, config.dtype)
+    z_e = torch.as_tensor(np.asarray(expert_latents), dtype=dtype, device=config.device)
+    z_o = torch.as_tensor(np.asarray(imperfect_latents), dtype=dtype, device=config.device)
+    episode_index = np.asarray(imperfect_episode_index)
+    if z_e.ndim != 2 or z_o.ndim != 2 or z_e.shape[1] != z_o.shape[1]:
+        raise SBRError(f"Expert and imperfect embeddings must be (N, D) with the same D; got "
+                       f"{tuple(z_e.shape)} and {tuple(z_o.shape)}.")
+    if len(z_e) == 0:
+        raise SBRError("No expert frames: select at least one expert episode.")
+    if len(z_o) == 0:
+        raise SBRError("No imperfect frames: every episode is expert, so there is nothing to retrieve from.")
+    if len(episode_index) != len(z_o):
+        raise SBRError("imperfect_episode_index must have one entry per imperfect frame.")
+    for name, z in (("expert", z_e), ("imperfect", z_o)):
+        if not torch.isfinite(z).all():
+            raise SBRError(f"The {name} embeddings hold NaN or inf; check the states for NaN/inf values.")
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    dist = nearest_distances(z_o, z_e, config.query_chunk, config.reference_chunk)
+    timings["expert_pass"] = time.perf_counter() - t0
+    d = dist.double().cpu().numpy()
+    d_min, d_max = float(d.min()), float(d.max())
+    if not d_max > d_min:
+        raise SBRError("Every imperfect frame is equally far from the expert set, so F is undefined; "
+                       "the states (or the embedding) carry no information to search with.")
+    span = d_max - d_min
+    radius = d_max - config.delta * span
+
+    has_pred = predecessor_valid(episode_index)
+    step = np.full(len(d), NOT_RETRIEVED, dtype=np.int64)
+    f_history: list[np.ndarray] = []
+    counts: list[int] = []
+    reached_counts: list[int] = []
+    expert_like = None
+    t1 = time.perf_counter()
+    for k in range(config.k):
+        f = (d_max - d) / span
+        f_history.append(f.astype(np.float32))
+        above = f > config.delta
+        if expert_like is None:
+            expert_like = above.copy()
+        remaining = step == NOT_RETRIEVED
+        reached = above & remaining if config.mode == "literal" else above
+        reached_counts.append(int(reached.sum()))
+        candidates = np.zeros(len(d), dtype=bool)
+        candidates[:-1] = reached[1:] & has_pred[1:]
+        if config.mode == "literal":
+            candidates &= ~above & remaining
+        else:
+            candidates &= ~expert_like & remaining
+        new = np.flatnonzero(candidates)
+        counts.append(len(new))
+        if len(new) == 0:
+            break
+        step[new] = k
+        new_t = torch.as_tensor(new, device=config.device)
+        nearest_distances(z_o, z_o[new_t], config.query_chunk, config.reference_chunk, out=dist)
+        dist[new_t] = 0
+        d = dist.double().cpu().numpy()
+    timings["search_steps"] = time.perf_counter() - t1
+    weight = np.where(step == NOT_RETRIEVED, 0.0, config.gamma ** np.maximum(step, 0)).astype(np.float32)
+    logger.info("SBR search: radius %.4f, retrieved per step %s", radius, counts)
+    return SearchResult(
+        step=step,
+        weight=weight,
+        f_values=np.stack(f_history),
+        radius=radius,
+        d_min=d_min,
+        d_max=d_max,
+        counts=counts,
+        reached_counts=reached_counts,
+        expert_like=expert_like,
+        seconds=timings,
+    )

@@ -1,0 +1,208 @@
+"""Training the world model on windows of consecutive frames, and embedding states with it."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from lerobot_sbr.errors import SBRError
+from lerobot_sbr.world_model import WorldModel
+
+EncoderMode = Literal["world_model", "autoencoder", "none"]
+ENCODER_MODES: tuple[str, ...] = ("world_model", "autoencoder", "none")
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class WorldModelConfig:
+    """Hyper-parameters of the world model and its training.
+
+    Attributes:
+        latent_dim: Width of the latent z.
+        hidden_dim: Width of the MLPs' hidden layers.
+        num_layers: Hidden layers per MLP.
+        horizon: H, the number of latent rollout steps per window (windows hold H+1 frames).
+        lam: λ, the per-step decay of the loss.
+        steps: Gradient steps.
+        batch_size: Windows per step.
+        lr: Adam learning rate.
+        weight_decay: AdamW weight decay.
+        seed: Seed of initialisation and window sampling.
+    """
+
+    latent_dim: int = 32
+    hidden_dim: int = 128
+    num_layers: int = 2
+    horizon: int = 5
+    lam: float = 0.9
+    steps: int = 1500
+    batch_size: int = 128
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    seed: int = 0
+
+    def validate(self) -> None:
+        """Raises :class:`SBRError` on values out of range."""
+        if not 0 < self.lam <= 1:
+            raise SBRError(f"World-model λ must be in (0, 1], got {self.lam}.")
+        for name in ("latent_dim", "hidden_dim", "num_layers", "steps", "batch_size"):
+            if getattr(self, name) < 1:
+                raise SBRError(f"World-model {name} must be >= 1, got {getattr(self, name)}.")
+        if self.horizon < 0:
+            raise SBRError(f"World-model horizon must be >= 0, got {self.horizon}.")
+
+
+@dataclass
+class TrainingLog:
+    """What training did: losses at the start and the end, and timings."""
+
+    losses: list[float] = field(default_factory=list)
+    reconstruction: list[float] = field(default_factory=list)
+    latent: list[float] = field(default_factory=list)
+    horizon: int = 0
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        """Returns a compact JSON-serialisable summary (first/last losses, not the whole curve)."""
+        n = max(1, len(self.losses) // 20)
+        return {
+            "horizon": self.horizon,
+            "seconds": round(self.seconds, 3),
+            "loss_first": self.losses[0] if self.losses else None,
+            "loss_last_mean": float(np.mean(self.losses[-n:])) if self.losses else None,
+            "loss_curve_every_20th": self.losses[:: max(1, len(self.losses) // 20)],
+        }
+
+
+def window_starts(episode_index: np.ndarray, horizon: int) -> np.ndarray:
+    """Indices t such that frames t..t+horizon exist and share one episode.
+
+    Args:
+        episode_index: Episode of every frame, shape (N,), frames of one episode contiguous and in order.
+        horizon: H; a window holds H+1 frames.
+    """
+    episode_index = np.asarray(episode_index)
+    n = len(episode_index)
+    if n <= horizon:
+        return np.zeros(0, dtype=np.int64)
+    starts = np.arange(n - horizon)
+    return starts[episode_index[starts] == episode_index[starts + horizon]]
+
+
+def _effective_horizon(episode_index: np.ndarray, horizon: int) -> int:
+    _, lengths = np.unique(episode_index, return_counts=True)
+    longest = int(lengths.max())
+    if longest <= horizon:
+        logger.warning("Longest episode has %d frames; world-model horizon cut from %d to %d.",
+                       longest, horizon, longest - 1)
+        return longest - 1
+    return horizon
+
+
+def train_world_model(
+    states: np.ndarray,
+    actions: np.ndarray,
+    episode_index: np.ndarray,
+    config: WorldModelConfig,
+    mode: EncoderMode = "world_model",
+    device: str = "cpu",
+    progress: bool = True,
+) -> tuple[WorldModel, TrainingLog]:
+    """Trains the world model (or a plain autoencoder) on all episodes.
+
+    Args:
+        states: Standardised states, shape (N, S).
+        actions: Standardised actions, shape (N, A).
+        episode_index: Episode of each frame, shape (N,), frames of an episode contiguous and in order.
+        config: Model and training hyper-parameters.
+        mode: ``world_model`` (eq. 3) or ``autoencoder`` (reconstruction term only).
+        device: Torch device.
+        progress: Show a tqdm bar.
+
+    Returns:
+        The trained model (in eval mode) and a log of its losses.
+    """
+    if mode not in ("world_model", "autoencoder"):
+        raise SBRError(f"Cannot train an encoder for mode {mode!r}; use world_model or autoencoder.")
+    config.validate()
+    states_t = torch.as_tensor(np.asarray(states, dtype=np.float32), device=device)
+    actions_t = torch.as_tensor(np.asarray(actions, dtype=np.float32), device=device)
+    if len(states_t) != len(actions_t) or len(states_t) != len(episode_index):
+        raise SBRError("states, actions and episode_index must have one row per frame.")
+    horizon = _effective_horizon(episode_index, config.horizon) if mode == "world_model" else 0
+    starts = torch.as_tensor(window_starts(episode_index, horizon), device=device)
+    offsets = torch.arange(horizon + 1, device=device)
+
+    generator = torch.Generator(device="cpu").manual_seed(config.seed)
+    torch.manual_seed(config.seed)
+    model = WorldModel(
+        states_t.shape[1], actions_t.shape[1], config.latent_dim, config.hidden_dim, config.num_layers
+    ).to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    log = TrainingLog(horizon=horizon)
+    t0 = time.perf_counter()
+    bar = tqdm(range(config.steps), desc=f"Training {mode.replace('_', ' ')}", disable=not progress)
+    model.train()
+    for _ in bar:
+        pick = torch.randint(len(starts), (config.batch_size,), generator=generator).to(device)
+        idx = starts[pick, None] + offsets[None, :]
+        loss, parts = model.loss(states_t[idx], actions_t[idx], config.lam, use_dynamics=mode == "world_model")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        log.losses.append(float(loss.detach()))
+        log.reconstruction.append(parts["reconstruction"])
+        log.latent.append(parts["latent"])
+        if len(log.losses) % 50 == 0:
+            bar.set_postfix(loss=f"{np.mean(log.losses[-50:]):.4f}")
+    log.seconds = time.perf_counter() - t0
+    model.eval()
+    return model, log
+
+
+@torch.no_grad()
+def encode_states(
+    model: WorldModel, states: np.ndarray, device: str = "cpu", batch_size: int = 65536, progress: bool = True
+) -> np.ndarray:
+    """Returns ``q(s)`` for every row of ``states`` as a float32 array, in batches."""
+    out = []
+    bar = tqdm(range(0, len(states), batch_size), desc="Embedding states", disable=not progress)
+    for i in bar:
+        chunk = torch.as_tensor(np.asarray(states[i : i + batch_size], dtype=np.float32), device=device)
+        out.append(model.encode(chunk).float().cpu().numpy())
+    return np.concatenate(out) if out else np.zeros((0, model.encoder[-1].out_features), np.float32)
+
+
+def embed(
+    states: np.ndarray,
+    actions: np.ndarray,
+    episode_index: np.ndarray,
+    mode: EncoderMode = "world_model",
+    config: WorldModelConfig | None = None,
+    device: str = "cpu",
+    progress: bool = True,
+) -> tuple[np.ndarray, WorldModel | None, TrainingLog | None]:
+    """Maps standardised states to the space the search runs in, for one of the three encoder modes.
+
+    Returns:
+        The embeddings (N, latent_dim) — the states themselves for mode ``none`` — the model and its log.
+    """
+    if mode not in ENCODER_MODES:
+        raise SBRError(f"Unknown encoder mode {mode!r}; choose one of {', '.join(ENCODER_MODES)}.")
+    if mode == "none":
+        return np.asarray(states, dtype=np.float32), None, None
+    model, log = train_world_model(states, actions, episode_index, config or WorldModelConfig(), mode, device,
+                                   progress)
+    return encode_states(model, states, device, progress=progress), model, log
+
+
+def config_dict(config: WorldModelConfig) -> dict:
+    """Returns the config as a plain dict (for reports)."""
+    return asdict(config)
