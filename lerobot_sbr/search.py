@@ -46,7 +46,9 @@ class SearchConfig:
     def validate(self) -> None:
         """Raises :class:`SBRError` naming the parameter out of range."""
         if not 0 <= self.delta < 1:
-            raise SBRError(f"δ (--delta) must be in [0, 1), got {self.delta}. Values near 1 are typical (0.9-0.99).")
+            raise SBRError(
+                f"δ (--delta) must be in [0, 1), got {self.delta}. Values near 1 are typical (0.9-0.99)."
+            )
         if int(self.k) != self.k or self.k < 1:
             raise SBRError(f"K (--k) must be an integer >= 1, got {self.k}.")
         if not 0 < self.gamma <= 1:
@@ -168,8 +170,10 @@ def backward_search(
     z_o = torch.as_tensor(np.asarray(imperfect_latents), dtype=dtype, device=config.device)
     episode_index = np.asarray(imperfect_episode_index)
     if z_e.ndim != 2 or z_o.ndim != 2 or z_e.shape[1] != z_o.shape[1]:
-        raise SBRError(f"Expert and imperfect embeddings must be (N, D) with the same D; got "
-                       f"{tuple(z_e.shape)} and {tuple(z_o.shape)}.")
+        raise SBRError(
+            f"Expert and imperfect embeddings must be (N, D) with the same D; got "
+            f"{tuple(z_e.shape)} and {tuple(z_o.shape)}."
+        )
     if len(z_e) == 0:
         raise SBRError("No expert frames: select at least one expert episode.")
     if len(z_o) == 0:
@@ -180,6 +184,11 @@ def backward_search(
         if not torch.isfinite(z).all():
             raise SBRError(f"The {name} embeddings hold NaN or inf; check the states for NaN/inf values.")
 
+    # cdist's matrix-product form loses small distances between points far from the origin; centring keeps
+    # float32 results close to the exact ones without changing any distance.
+    center = (z_e.sum(0) + z_o.sum(0)) / (len(z_e) + len(z_o))
+    z_e = z_e - center
+    z_o = z_o - center
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     dist = nearest_distances(z_o, z_e, config.query_chunk, config.reference_chunk)
@@ -187,8 +196,10 @@ def backward_search(
     d = dist.double().cpu().numpy()
     d_min, d_max = float(d.min()), float(d.max())
     if not d_max > d_min:
-        raise SBRError("Every imperfect frame is equally far from the expert set, so F is undefined; "
-                       "the states (or the embedding) carry no information to search with.")
+        raise SBRError(
+            "Every imperfect frame is equally far from the expert set, so F is undefined; "
+            "the states (or the embedding) carry no information to search with."
+        )
     span = d_max - d_min
     radius = d_max - config.delta * span
 

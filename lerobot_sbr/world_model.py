@@ -28,7 +28,12 @@ class WorldModel(nn.Module):
     """
 
     def __init__(
-        self, state_dim: int, action_dim: int, latent_dim: int = 32, hidden_dim: int = 256, num_layers: int = 2
+        self,
+        state_dim: int,
+        action_dim: int,
+        latent_dim: int = 32,
+        hidden_dim: int = 256,
+        num_layers: int = 2,
     ):
         super().__init__()
         self.encoder = _mlp(state_dim, hidden_dim, latent_dim, num_layers)

@@ -100,8 +100,12 @@ def _effective_horizon(episode_index: np.ndarray, horizon: int) -> int:
     _, lengths = np.unique(episode_index, return_counts=True)
     longest = int(lengths.max())
     if longest <= horizon:
-        logger.warning("Longest episode has %d frames; world-model horizon cut from %d to %d.",
-                       longest, horizon, longest - 1)
+        logger.warning(
+            "Longest episode has %d frames; world-model horizon cut from %d to %d.",
+            longest,
+            horizon,
+            longest - 1,
+        )
         return longest - 1
     return horizon
 
@@ -153,7 +157,9 @@ def train_world_model(
     for _ in bar:
         pick = torch.randint(len(starts), (config.batch_size,), generator=generator).to(device)
         idx = starts[pick, None] + offsets[None, :]
-        loss, parts = model.loss(states_t[idx], actions_t[idx], config.lam, use_dynamics=mode == "world_model")
+        loss, parts = model.loss(
+            states_t[idx], actions_t[idx], config.lam, use_dynamics=mode == "world_model"
+        )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -198,8 +204,9 @@ def embed(
         raise SBRError(f"Unknown encoder mode {mode!r}; choose one of {', '.join(ENCODER_MODES)}.")
     if mode == "none":
         return np.asarray(states, dtype=np.float32), None, None
-    model, log = train_world_model(states, actions, episode_index, config or WorldModelConfig(), mode, device,
-                                   progress)
+    model, log = train_world_model(
+        states, actions, episode_index, config or WorldModelConfig(), mode, device, progress
+    )
     return encode_states(model, states, device, progress=progress), model, log
 
 

@@ -1,0 +1,209 @@
+"""The `lerobot-sbr` command line: `retrieve`, `make-dataset`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from lerobot_sbr.errors import SBRError
+from lerobot_sbr.search import SEARCH_MODES
+from lerobot_sbr.world_model_training import ENCODER_MODES, WorldModelConfig
+
+logger = logging.getLogger("lerobot_sbr")
+
+
+def _add_retrieve_parser(sub) -> None:
+    p = sub.add_parser(
+        "retrieve",
+        help="Retrieve useful segments of imperfect episodes and write a new LeRobotDataset.",
+        description="State-based behavior retrieval: train a world model on all episodes, search backward "
+        "from the expert states through the imperfect episodes, and write the expert episodes plus the "
+        "retrieved segments (with per-frame weights) as a new LeRobotDataset v3.",
+    )
+    src = p.add_argument_group("source dataset")
+    src.add_argument("--repo-id", required=True, help="Source LeRobotDataset repo id, e.g. user/pour_tea.")
+    src.add_argument("--root", help="Local folder of the source dataset (otherwise the hub / HF cache).")
+    src.add_argument("--revision", help="Hub revision of the source dataset.")
+    ex = p.add_argument_group("expert episodes (exactly one)")
+    ex.add_argument("--expert-episodes", help="Expert episode indices, e.g. '0-19,25'.")
+    ex.add_argument("--expert-task", help="Episodes with this task string are expert.")
+    ex.add_argument("--expert-repo-id", help="A second dataset (same features and fps) holding the experts.")
+    ex.add_argument("--expert-root", help="Local folder of --expert-repo-id.")
+    ex.add_argument(
+        "--expert-success-key",
+        help="Per-frame boolean feature (e.g. next.success): episodes whose last frame is true are expert.",
+    )
+    se = p.add_argument_group("search")
+    se.add_argument(
+        "--delta",
+        type=float,
+        nargs="+",
+        default=[0.95],
+        help="Threshold δ in [0, 1) on F; several values only with --dry-run. Default 0.95.",
+    )
+    se.add_argument("--k", type=int, default=10, help="Search steps K >= 1. Default 10.")
+    se.add_argument("--gamma", type=float, default=0.9, help="Weight decay γ in (0, 1]: step k weighs γ^k.")
+    se.add_argument(
+        "--search",
+        choices=SEARCH_MODES,
+        default="trace",
+        help="'trace' extends segments without holes; 'literal' is paper eq. 4-8 as written.",
+    )
+    se.add_argument(
+        "--context-before",
+        type=int,
+        default=0,
+        help="Context frames (weight 0) before each segment: the policy's observation history - 1.",
+    )
+    se.add_argument(
+        "--context-after",
+        type=int,
+        default=9,
+        help="Context frames (weight 0) after each segment: the policy's action chunk - 1.",
+    )
+    wm = p.add_argument_group("state encoder")
+    defaults = WorldModelConfig()
+    wm.add_argument(
+        "--encoder",
+        choices=ENCODER_MODES,
+        default="world_model",
+        help="world_model (eq. 3), autoencoder (reconstruction only) or none (raw states).",
+    )
+    wm.add_argument("--latent-dim", type=int, default=defaults.latent_dim)
+    wm.add_argument("--hidden-dim", type=int, default=defaults.hidden_dim)
+    wm.add_argument("--horizon", type=int, default=defaults.horizon, help="Latent rollout steps H.")
+    wm.add_argument("--lam", type=float, default=defaults.lam, help="Loss decay λ in (0, 1].")
+    wm.add_argument("--wm-steps", type=int, default=defaults.steps, help="World-model gradient steps.")
+    wm.add_argument("--wm-batch-size", type=int, default=defaults.batch_size)
+    wm.add_argument("--wm-lr", type=float, default=defaults.lr)
+    wm.add_argument("--seed", type=int, default=defaults.seed)
+    wm.add_argument("--device", default="cpu", help="Torch device (cpu, cuda, cuda:1, auto).")
+    out = p.add_argument_group("output")
+    out.add_argument("--output-repo-id", help="Repo id of the new dataset. Default <repo-id>_sbr.")
+    out.add_argument(
+        "--output-root", help="Folder of the new dataset. Default <root>_sbr, or the LeRobot cache."
+    )
+    out.add_argument("--force", action="store_true", help="Replace an existing output folder.")
+    out.add_argument(
+        "--dry-run", action="store_true", help="Print what each --delta retrieves; write nothing."
+    )
+    out.add_argument("--push-to-hub", action="store_true", help="Upload the new dataset to the hub.")
+    out.add_argument("--no-progress", action="store_true", help="Hide progress bars.")
+
+
+def _add_make_dataset_parser(sub) -> None:
+    p = sub.add_parser("make-dataset", help="Generate a mixed-quality LeRobotDataset (the embedded default).")
+    p.add_argument(
+        "kind", choices=["toy-reach"], help="toy-reach: a 2-D point arm reaching a goal (no mujoco)."
+    )
+    p.add_argument("--out", required=True, help="Folder to write the dataset to.")
+    p.add_argument("--repo-id", default="lerobot_sbr/toy_reach")
+    p.add_argument("--n-expert", type=int, default=10)
+    p.add_argument("--n-imperfect", type=int, default=40)
+    p.add_argument("--image-size", type=int, default=0, help="Side of a rendered camera (0: no camera).")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true", help="Replace an existing folder.")
+
+
+def _resolve_device(device: str) -> str:
+    if device != "auto":
+        import torch
+
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise SBRError(f"--device {device} asked for CUDA, but torch sees no GPU; use --device cpu.")
+        return device
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _run_retrieve(args: argparse.Namespace) -> int:
+    from lerobot_sbr.retrieval import RetrieveOptions, run_retrieve, summary_lines
+
+    opts = RetrieveOptions(
+        repo_id=args.repo_id,
+        root=args.root,
+        revision=args.revision,
+        expert_episodes=args.expert_episodes,
+        expert_task=args.expert_task,
+        expert_repo_id=args.expert_repo_id,
+        expert_root=args.expert_root,
+        expert_success_key=args.expert_success_key,
+        deltas=args.delta,
+        k=args.k,
+        gamma=args.gamma,
+        search=args.search,
+        encoder=args.encoder,
+        world_model=WorldModelConfig(
+            latent_dim=args.latent_dim,
+            hidden_dim=args.hidden_dim,
+            horizon=args.horizon,
+            lam=args.lam,
+            steps=args.wm_steps,
+            batch_size=args.wm_batch_size,
+            lr=args.wm_lr,
+            seed=args.seed,
+        ),
+        context_before=args.context_before,
+        context_after=args.context_after,
+        device=_resolve_device(args.device),
+        output_repo_id=args.output_repo_id,
+        output_root=args.output_root,
+        force=args.force,
+        dry_run=args.dry_run,
+        push_to_hub=args.push_to_hub,
+        progress=not args.no_progress,
+    )
+    outcome = run_retrieve(opts)
+    print("\n".join(summary_lines(outcome)))
+    return 0
+
+
+def _run_make_dataset(args: argparse.Namespace) -> int:
+    from lerobot_sbr.toy_dataset import ToyReachConfig, write_toy_reach_dataset
+
+    config = ToyReachConfig(
+        n_expert=args.n_expert, n_imperfect=args.n_imperfect, image_size=args.image_size, seed=args.seed
+    )
+    root = write_toy_reach_dataset(args.out, config, repo_id=args.repo_id, force=args.force)
+    print(
+        f"Wrote {args.repo_id} to {root}: {config.n_expert} expert + {config.n_imperfect} imperfect episodes."
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of `lerobot-sbr`."""
+    parser = argparse.ArgumentParser(
+        prog="lerobot-sbr", description="State-based behavior retrieval for LeRobot."
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="Debug logging.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_retrieve_parser(sub)
+    _add_make_dataset_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `lerobot-sbr` console script."""
+    args = build_parser().parse_args(argv)
+    os.environ.setdefault(
+        "SVT_LOG", "1"
+    )  # SVT-AV1 (LeRobot's video encoder) prints banners at its default level
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
+    for noisy in ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec"):
+        logging.getLogger(noisy).setLevel(logging.WARNING if not args.verbose else logging.DEBUG)
+    commands = {"retrieve": _run_retrieve, "make-dataset": _run_make_dataset}
+    try:
+        return commands[args.command](args)
+    except SBRError as e:
+        print(f"lerobot-sbr {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

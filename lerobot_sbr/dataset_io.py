@@ -1,0 +1,271 @@
+"""Reading LeRobotDatasets into arrays for the retrieval engine, and choosing the expert episodes."""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_sbr.errors import SBRError
+
+logger = logging.getLogger(__name__)
+
+STATE_KEY = "observation.state"
+ENV_STATE_KEY = "observation.environment_state"
+ACTION_KEY = "action"
+IMAGE_PREFIX = "observation.images."
+DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+
+# A hook for camera features (issue "camera features"): given the loaded source, returns extra state blocks
+# as (name, array of shape (frames, dims)) in frame order.
+ImageBlockFn = Callable[["SourceData"], list[tuple[str, np.ndarray]]]
+
+
+@dataclass
+class SourceData:
+    """One LeRobotDataset read into per-frame arrays.
+
+    Attributes:
+        dataset: The loaded ``LeRobotDataset``.
+        root: Its local folder.
+        episode_index: Episode of every frame, shape (N,), in dataset row order.
+        frame_index: Frame index within its episode, shape (N,).
+        blocks: State blocks (name, (N, d) array): proprioception, environment state, then any camera blocks.
+        actions: Actions, shape (N, A).
+        episode_lengths: Frames per episode.
+        episode_tasks: Task strings of each episode.
+        row_of_episode_start: Dataset row of the first frame of each episode.
+    """
+
+    dataset: object
+    root: Path
+    episode_index: np.ndarray
+    frame_index: np.ndarray
+    blocks: list[tuple[str, np.ndarray]]
+    actions: np.ndarray
+    episode_lengths: dict[int, int]
+    episode_tasks: dict[int, list[str]]
+    row_of_episode_start: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def states(self) -> np.ndarray:
+        """All state blocks concatenated, shape (N, sum of block widths)."""
+        return np.concatenate([b for _, b in self.blocks], axis=1).astype(np.float64)
+
+    @property
+    def block_dims(self) -> list[int]:
+        """Width of each state block."""
+        return [b.shape[1] for _, b in self.blocks]
+
+    @property
+    def episodes(self) -> list[int]:
+        """Episode indices present, sorted."""
+        return sorted(self.episode_lengths)
+
+
+def _check_codebase_version(root: Path) -> None:
+    info_path = root / "meta" / "info.json"
+    if not info_path.exists():
+        raise SBRError(
+            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as --root."
+        )
+    try:
+        version = json.loads(info_path.read_text())["codebase_version"]
+    except (json.JSONDecodeError, KeyError) as e:
+        raise SBRError(f"{info_path} is corrupt ({e}); re-download or re-record the dataset.") from e
+    if not str(version).startswith("v3"):
+        raise SBRError(
+            f"{root} is a LeRobotDataset {version}; lerobot-sbr reads format v3 only. Convert it with "
+            "`python -m lerobot.scripts.convert_dataset_v21_to_v30 --repo-id=...` first."
+        )
+
+
+def load_lerobot_dataset(repo_id: str, root: str | Path | None = None, revision: str | None = None):
+    """Opens a LeRobotDataset (local with ``root``, the hub otherwise) with clear errors for bad input."""
+    from lerobot.datasets import LeRobotDataset
+
+    if root is not None:
+        root = Path(root)
+        if not root.exists():
+            raise SBRError(f"Dataset folder {root} does not exist; check --root (or drop it to use the hub).")
+        _check_codebase_version(root)
+    try:
+        dataset = LeRobotDataset(repo_id, root=root, revision=revision)
+    except SBRError:
+        raise
+    except Exception as e:  # LeRobot raises many kinds here: hub errors, version errors, parquet errors
+        where = f"folder {root}" if root else f"the hub repo {repo_id}"
+        raise SBRError(
+            f"Could not load the LeRobotDataset from {where}: {type(e).__name__}: {e}. "
+            "Check --repo-id/--root; offline, pass the local dataset folder with --root."
+        ) from e
+    _check_codebase_version(Path(dataset.root))
+    return dataset
+
+
+def _column(hf_dataset, key: str, n: int) -> np.ndarray:
+    values = hf_dataset.with_format("numpy", columns=[key])[:][key]
+    return np.asarray(values).reshape(n, -1)
+
+
+def read_source(dataset, image_blocks: ImageBlockFn | None = None) -> SourceData:
+    """Reads the state blocks, actions and episode layout of a loaded LeRobotDataset.
+
+    State = ``observation.state`` plus ``observation.environment_state`` when present, plus whatever
+    ``image_blocks`` adds (camera features).
+    """
+    features = dataset.meta.features
+    for key, flag in ((STATE_KEY, "observation.state"), (ACTION_KEY, "action")):
+        if key not in features:
+            raise SBRError(
+                f"Dataset {dataset.repo_id} has no '{flag}' feature (it has {sorted(features)}); SBR needs "
+                "proprioceptive states and actions. Re-record with them, or rename the feature with "
+                "lerobot.datasets.modify_features."
+            )
+    hf = dataset.hf_dataset
+    n = len(hf)
+    if n == 0:
+        raise SBRError(f"Dataset {dataset.repo_id} has no frames.")
+    episode_index = _column(hf, "episode_index", n)[:, 0].astype(np.int64)
+    frame_index = _column(hf, "frame_index", n)[:, 0].astype(np.int64)
+    order_ok = np.all(
+        (episode_index[1:] > episode_index[:-1])
+        | ((episode_index[1:] == episode_index[:-1]) & (frame_index[1:] == frame_index[:-1] + 1))
+    )
+    if not order_ok:
+        raise SBRError(
+            f"Dataset {dataset.repo_id}: frames are not stored episode by episode in time order; "
+            "the data files look corrupt."
+        )
+    blocks = [(STATE_KEY, _column(hf, STATE_KEY, n).astype(np.float64))]
+    if ENV_STATE_KEY in features:
+        blocks.append((ENV_STATE_KEY, _column(hf, ENV_STATE_KEY, n).astype(np.float64)))
+    actions = _column(hf, ACTION_KEY, n).astype(np.float64)
+    lengths: dict[int, int] = {}
+    starts: dict[int, int] = {}
+    uniq, first, counts = np.unique(episode_index, return_index=True, return_counts=True)
+    for ep, row, count in zip(uniq.tolist(), first.tolist(), counts.tolist(), strict=True):
+        lengths[ep] = count
+        starts[ep] = row
+    tasks = {int(ep["episode_index"]): list(ep["tasks"]) for ep in dataset.meta.episodes}
+    source = SourceData(
+        dataset, Path(dataset.root), episode_index, frame_index, blocks, actions, lengths, tasks, starts
+    )
+    for name, values in source.blocks + [("action", actions)]:
+        _check_finite_frames(name, values, episode_index, frame_index)
+    if image_blocks is not None:
+        source.blocks.extend(image_blocks(source))
+    return source
+
+
+def _check_finite_frames(name: str, values: np.ndarray, episode_index: np.ndarray, frame_index: np.ndarray):
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        eps = sorted(set(episode_index[rows].tolist()))
+        raise SBRError(
+            f"'{name}' holds NaN or inf in {len(rows)} frame(s) of episode(s) {eps[:10]} (first: episode "
+            f"{episode_index[rows[0]]}, frame {frame_index[rows[0]]}). Remove those episodes with "
+            "lerobot.datasets.delete_episodes, or fix the recording, before retrieval."
+        )
+
+
+def parse_episode_list(text: str) -> list[int]:
+    """Parses ``"0-19,25"`` into ``[0, ..., 19, 25]``."""
+    episodes: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                episodes.update(range(lo, hi + 1))
+            else:
+                episodes.add(int(part))
+        except ValueError as e:
+            raise SBRError(f"Cannot read episode list {text!r} at {part!r}; write it like '0-19,25'.") from e
+    if not episodes:
+        raise SBRError(f"Episode list {text!r} is empty; write it like '0-19,25'.")
+    return sorted(episodes)
+
+
+def select_expert_episodes(
+    source: SourceData,
+    episodes: str | None = None,
+    task: str | None = None,
+    success_key: str | None = None,
+) -> list[int]:
+    """Returns the expert episodes of ``source`` chosen by exactly one rule (an expert dataset is handled
+    by the caller)."""
+    chosen = [x is not None for x in (episodes, task, success_key)]
+    if sum(chosen) != 1:
+        raise SBRError(
+            "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
+            "--expert-repo-id or --expert-success-key."
+        )
+    available = set(source.episodes)
+    if episodes is not None:
+        selected = parse_episode_list(episodes)
+        unknown = [e for e in selected if e not in available]
+        if unknown:
+            raise SBRError(
+                f"--expert-episodes names episode(s) {unknown[:10]} that the dataset does not have; it has "
+                f"episodes {min(available)}-{max(available)} ({len(available)} in all)."
+            )
+        return selected
+    if task is not None:
+        selected = [ep for ep in source.episodes if task in source.episode_tasks.get(ep, [])]
+        if not selected:
+            all_tasks = sorted({t for ts in source.episode_tasks.values() for t in ts})
+            raise SBRError(f"No episode has the task {task!r}; the dataset's tasks are {all_tasks[:20]}.")
+        return selected
+    features = source.dataset.meta.features
+    if success_key not in features:
+        raise SBRError(
+            f"--expert-success-key {success_key!r} is not a feature of the dataset; it has "
+            f"{sorted(k for k in features if k not in DEFAULT_KEYS)}."
+        )
+    n = len(source.episode_index)
+    values = _column(source.dataset.hf_dataset, success_key, n)[:, 0]
+    selected = []
+    for ep in source.episodes:
+        last_row = source.row_of_episode_start[ep] + source.episode_lengths[ep] - 1
+        if bool(values[last_row]):
+            selected.append(ep)
+    if not selected:
+        raise SBRError(
+            f"No episode ends with a true {success_key!r}, so no expert episode was selected. Pick "
+            "the experts with --expert-episodes or --expert-task instead."
+        )
+    return selected
+
+
+def comparable_features(features: dict) -> dict:
+    """The user features of a dataset with what must match between two datasets (dtype, shape)."""
+    return {k: (v["dtype"], tuple(v["shape"])) for k, v in features.items() if k not in DEFAULT_KEYS}
+
+
+def check_same_features(main, expert) -> None:
+    """Raises :class:`SBRError` when an expert dataset's features or fps differ from the main dataset's."""
+    a, b = comparable_features(main.meta.features), comparable_features(expert.meta.features)
+    if a != b:
+        only_main = sorted(set(a) - set(b))
+        only_expert = sorted(set(b) - set(a))
+        differ = sorted(k for k in set(a) & set(b) if a[k] != b[k])
+        raise SBRError(
+            "The expert dataset's features differ from the main dataset's: "
+            f"only in main {only_main}, only in expert {only_expert}, different dtype/shape {differ}. "
+            "Both datasets must be recorded with the same robot and cameras."
+        )
+    if main.meta.fps != expert.meta.fps:
+        raise SBRError(
+            f"The expert dataset runs at {expert.meta.fps} fps and the main one at {main.meta.fps} fps; "
+            "resample one of them so both have the same fps."
+        )

@@ -1,0 +1,444 @@
+"""`lerobot-sbr retrieve`: from a LeRobotDataset to a new LeRobotDataset of expert + retrieved episodes."""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_sbr import __version__
+from lerobot_sbr.dataset_io import (
+    check_same_features,
+    load_lerobot_dataset,
+    read_source,
+    select_expert_episodes,
+)
+from lerobot_sbr.errors import SBRError
+from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
+from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
+from lerobot_sbr.segments import EXPERT_STEP, Segment, group_segments, segment_frame_labels
+from lerobot_sbr.standardize import BlockStandardizer, standardize_actions
+from lerobot_sbr.world_model_training import WorldModelConfig, embed
+
+logger = logging.getLogger(__name__)
+
+REPORT_NAME = "sbr_report.json"
+ARRAYS_NAME = "sbr_frames.npz"
+
+
+@dataclass
+class RetrieveOptions:
+    """Everything `lerobot-sbr retrieve` takes (see ``lerobot-sbr retrieve --help``)."""
+
+    repo_id: str
+    root: str | None = None
+    revision: str | None = None
+    expert_episodes: str | None = None
+    expert_task: str | None = None
+    expert_repo_id: str | None = None
+    expert_root: str | None = None
+    expert_success_key: str | None = None
+    deltas: list[float] = field(default_factory=lambda: [0.95])
+    k: int = 10
+    gamma: float = 0.9
+    search: str = "trace"
+    encoder: str = "world_model"
+    world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
+    context_before: int = 0
+    context_after: int = 9
+    device: str = "cpu"
+    output_repo_id: str | None = None
+    output_root: str | None = None
+    force: bool = False
+    dry_run: bool = False
+    push_to_hub: bool = False
+    private: bool = False
+    progress: bool = True
+
+
+@dataclass
+class RetrieveOutcome:
+    """What a run produced: the search results per δ and, unless a dry run, where the dataset went."""
+
+    results: dict[float, SearchResult]
+    segments: list[Segment]
+    output_root: Path | None
+    output_repo_id: str
+    report: dict
+    num_expert_episodes: int
+    num_expert_frames: int
+    num_imperfect_frames: int
+
+
+def resolve_output(opts: RetrieveOptions) -> tuple[str, Path]:
+    """The output repo id and folder: ``<repo-id>_sbr`` and ``<root>_sbr`` (or the LeRobot cache)."""
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    repo_id = opts.output_repo_id or f"{opts.repo_id}_sbr"
+    if opts.output_root:
+        root = Path(opts.output_root)
+    elif opts.root:
+        root = Path(opts.root).with_name(Path(opts.root).name + "_sbr")
+    else:
+        root = Path(HF_LEROBOT_HOME) / repo_id
+    input_root = Path(opts.root) if opts.root else Path(HF_LEROBOT_HOME) / opts.repo_id
+    if root.resolve() == input_root.resolve() or repo_id == opts.repo_id and not opts.output_root:
+        raise SBRError(
+            f"The output {root} would overwrite the input dataset; the source is never modified. "
+            "Choose another --output-root / --output-repo-id."
+        )
+    return repo_id, root.resolve()
+
+
+def validate_options(opts: RetrieveOptions) -> None:
+    """Checks every parameter before any data is read."""
+    if not opts.deltas:
+        raise SBRError("Give at least one --delta.")
+    if len(opts.deltas) > 1 and not opts.dry_run:
+        raise SBRError(
+            f"Several --delta values ({opts.deltas}) are only allowed with --dry-run; pick one to write."
+        )
+    for delta in opts.deltas:
+        SearchConfig(delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search).validate()
+    opts.world_model.validate()
+    if opts.context_before < 0 or opts.context_after < 0:
+        raise SBRError("--context-before and --context-after must be >= 0.")
+    if opts.expert_root and not opts.expert_repo_id:
+        raise SBRError("--expert-root needs --expert-repo-id (the expert dataset's repo id).")
+    rules = [opts.expert_episodes, opts.expert_task, opts.expert_repo_id, opts.expert_success_key]
+    if sum(r is not None for r in rules) != 1:
+        raise SBRError(
+            "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
+            "--expert-repo-id or --expert-success-key."
+        )
+
+
+def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
+    """Runs the whole pipeline: load, embed, search, and (unless a dry run) write the output dataset."""
+    t_start = time.perf_counter()
+    validate_options(opts)
+    output_repo_id, output_root = (None, None)
+    if not opts.dry_run:
+        output_repo_id, output_root = resolve_output(opts)
+        if output_root.exists() and not opts.force:
+            raise SBRError(
+                f"Output folder {output_root} already exists; pass --force to replace it, or choose "
+                "another --output-root."
+            )
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    main_ds = load_lerobot_dataset(opts.repo_id, opts.root, opts.revision)
+    main = read_source(main_ds)
+    if opts.expert_repo_id:
+        expert_ds = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root)
+        check_same_features(main_ds, expert_ds)
+        expert = read_source(expert_ds)
+        expert_eps = expert.episodes
+        imperfect_eps = main.episodes
+    else:
+        expert = main
+        expert_eps = select_expert_episodes(
+            main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
+        )
+        imperfect_eps = [ep for ep in main.episodes if ep not in set(expert_eps)]
+    if not imperfect_eps:
+        raise SBRError(
+            f"All {len(expert_eps)} episodes are expert, so there is no imperfect data to retrieve "
+            "from. Select fewer expert episodes or add imperfect ones."
+        )
+    timings["load"] = time.perf_counter() - t
+
+    expert_rows = np.flatnonzero(np.isin(expert.episode_index, expert_eps))
+    imperfect_rows = np.flatnonzero(np.isin(main.episode_index, imperfect_eps))
+    if expert is main:
+        all_states, all_actions, all_episodes = main.states, main.actions, main.episode_index
+        expert_slice = expert_rows
+        imperfect_slice = imperfect_rows
+    else:
+        offset = max(main.episodes) + 1
+        all_states = np.concatenate([main.states, expert.states])
+        all_actions = np.concatenate([main.actions, expert.actions])
+        all_episodes = np.concatenate([main.episode_index, expert.episode_index + offset])
+        expert_slice = expert_rows + len(main.episode_index)
+        imperfect_slice = imperfect_rows
+
+    t = time.perf_counter()
+    standardizer = BlockStandardizer.fit(all_states, main.block_dims, [name for name, _ in main.blocks])
+    states = standardizer.transform(all_states)
+    actions = standardize_actions(all_actions)
+    latents, _, train_log = embed(
+        states, actions, all_episodes, opts.encoder, opts.world_model, opts.device, opts.progress
+    )
+    timings["embed"] = time.perf_counter() - t
+
+    results: dict[float, SearchResult] = {}
+    for delta in opts.deltas:
+        config = SearchConfig(delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search, device=opts.device)
+        results[delta] = backward_search(
+            latents[expert_slice], latents[imperfect_slice], main.episode_index[imperfect_rows], config
+        )
+    timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
+
+    report = {
+        "lerobot_sbr_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "source": {
+            "repo_id": opts.repo_id,
+            "root": str(Path(main_ds.root).resolve()),
+            "revision": opts.revision,
+            "num_episodes": len(main.episodes),
+            "num_frames": int(len(main.episode_index)),
+        },
+        "expert_source": (
+            {"repo_id": opts.expert_repo_id, "root": str(Path(expert.dataset.root).resolve())}
+            if expert is not main
+            else None
+        ),
+        "expert_selection": {
+            k: getattr(opts, k)
+            for k in ("expert_episodes", "expert_task", "expert_repo_id", "expert_success_key")
+        },
+        "expert_episodes": [int(e) for e in expert_eps],
+        "imperfect_episodes": [int(e) for e in imperfect_eps],
+        "num_expert_frames": int(len(expert_rows)),
+        "num_imperfect_frames": int(len(imperfect_rows)),
+        "state_blocks": dict(zip(standardizer.block_names, standardizer.block_dims, strict=True)),
+        "parameters": {
+            "delta": opts.deltas[0] if len(opts.deltas) == 1 else opts.deltas,
+            "k": opts.k,
+            "gamma": opts.gamma,
+            "search": opts.search,
+            "encoder": opts.encoder,
+            "world_model": asdict(opts.world_model),
+            "context_before": opts.context_before,
+            "context_after": opts.context_after,
+            "device": opts.device,
+        },
+        "world_model_training": train_log.to_dict() if train_log else None,
+        "search": {str(d): _search_summary(r) for d, r in results.items()},
+        "versions": _versions(),
+    }
+    if opts.dry_run:
+        report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
+        return RetrieveOutcome(
+            results,
+            [],
+            None,
+            opts.output_repo_id or f"{opts.repo_id}_sbr",
+            report,
+            len(expert_eps),
+            len(expert_rows),
+            len(imperfect_rows),
+        )
+
+    result = results[opts.deltas[0]]
+    if result.num_retrieved == 0:
+        raise SBRError(
+            f"δ={opts.deltas[0]} retrieves nothing (radius {result.radius:.4g} in latent units; no imperfect "
+            f"frame is that close to an expert state). Lower --delta, or compare values first with "
+            "`lerobot-sbr retrieve ... --dry-run --delta 0.9 0.95 0.98`."
+        )
+    imperfect_episode = main.episode_index[imperfect_rows]
+    imperfect_frame = main.frame_index[imperfect_rows]
+    segments = group_segments(
+        result.step,
+        main.episode_lengths,
+        imperfect_episode,
+        imperfect_frame,
+        opts.context_before,
+        opts.context_after,
+    )
+    out_episodes = [
+        OutputEpisode(
+            expert,
+            "main" if expert is main else "expert",
+            ep,
+            0,
+            expert.episode_lengths[ep] - 1,
+            np.full(expert.episode_lengths[ep], EXPERT_STEP, np.int64),
+            np.ones(expert.episode_lengths[ep], np.float32),
+            "expert",
+        )
+        for ep in expert_eps
+    ]
+    retrieved_rows = np.flatnonzero(result.retrieved)
+    step_by_frame: dict[int, dict[int, int]] = {}
+    for row in retrieved_rows:
+        step_by_frame.setdefault(int(imperfect_episode[row]), {})[int(imperfect_frame[row])] = int(
+            result.step[row]
+        )
+    for seg in segments:
+        _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
+        out_episodes.append(
+            OutputEpisode(main, "main", seg.source_episode, seg.start, seg.end, steps, weights, "retrieved")
+        )
+
+    report["segments"] = [
+        {"output_episode": len(expert_eps) + i, **seg.to_dict()} for i, seg in enumerate(segments)
+    ]
+    report["expert_output_episodes"] = [
+        {
+            "output_episode": i,
+            "source": e.source_name,
+            "source_episode": int(e.source_episode),
+            "length": e.length,
+        }
+        for i, e in enumerate(out_episodes[: len(expert_eps)])
+    ]
+    report["per_source_episode"] = _per_episode_counts(result, imperfect_episode, segments)
+    report["output"] = {
+        "repo_id": output_repo_id,
+        "root": str(output_root),
+        "num_episodes": len(out_episodes),
+        "num_frames": int(sum(e.length for e in out_episodes)),
+    }
+
+    t = time.perf_counter()
+    with atomic_output(output_root, opts.force) as stage:
+        dataset_out = write_dataset(
+            output_repo_id, stage, out_episodes, expert if expert is not main else main, opts.progress
+        )
+        timings["write"] = time.perf_counter() - t
+        timings["total"] = time.perf_counter() - t_start
+        report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
+        (stage / REPORT_NAME).write_text(json.dumps(report, indent=2))
+        np.savez_compressed(
+            stage / ARRAYS_NAME,
+            latents=latents.astype(np.float32),
+            is_expert=np.isin(np.arange(len(latents)), expert_slice),
+            imperfect_rows=imperfect_slice,
+            f_values=result.f_values,
+            step=result.step,
+            weight=result.weight,
+        )
+        _write_card(stage, dataset_out, report)
+    if opts.push_to_hub:
+        _push(output_repo_id, output_root, report)
+    return RetrieveOutcome(
+        results,
+        segments,
+        output_root,
+        output_repo_id,
+        report,
+        len(expert_eps),
+        len(expert_rows),
+        len(imperfect_rows),
+    )
+
+
+def _search_summary(result: SearchResult) -> dict:
+    return {
+        "radius": result.radius,
+        "d_min": result.d_min,
+        "d_max": result.d_max,
+        "retrieved_per_step": result.counts,
+        "reached_per_step": result.reached_counts,
+        "num_retrieved": result.num_retrieved,
+        "num_expert_like": int(result.expert_like.sum()),
+        "seconds": {k: round(v, 4) for k, v in result.seconds.items()},
+    }
+
+
+def _per_episode_counts(result: SearchResult, episode: np.ndarray, segments: list[Segment]) -> dict:
+    out: dict[str, dict] = {}
+    for ep in np.unique(episode):
+        mask = episode == ep
+        steps = result.step[mask]
+        out[str(int(ep))] = {
+            "frames": int(mask.sum()),
+            "retrieved": int((steps >= 0).sum()),
+            "expert_like": int(result.expert_like[mask].sum()),
+            "segments": sum(1 for s in segments if s.source_episode == ep),
+        }
+    return out
+
+
+def _versions() -> dict:
+    import lerobot
+    import torch
+
+    return {
+        "lerobot_sbr": __version__,
+        "lerobot": getattr(lerobot, "__version__", "unknown"),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def card_description(report: dict) -> str:
+    """Markdown text that says how the dataset was made."""
+    p = report["parameters"]
+    s = report["search"][str(p["delta"])]
+    n_exp, n_imp = len(report["expert_episodes"]), len(report["imperfect_episodes"])
+    out_repo = report.get("output", {}).get("repo_id")
+    return (
+        "This dataset was made by lerobot-sbr's state-based behavior retrieval (SBR) from "
+        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole, plus "
+        f"{len(report.get('segments', []))} segments retrieved from {n_imp} imperfect "
+        "episodes by a backward search through a learned world-model latent space.\n\n"
+        f"- Encoder: `{p['encoder']}`; search `{p['search']}` with δ={p['delta']}, K={p['k']}, "
+        f"γ={p['gamma']} (latent radius {s['radius']:.4g}); retrieved frames per step: "
+        f"{s['retrieved_per_step']}.\n"
+        f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
+        "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
+        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`.\n"
+        f"- Full parameters, counts and segments: `{REPORT_NAME}`.\n\n"
+        f"Train on it with `lerobot-train --dataset.repo_id={out_repo} --policy.type=baku_sbr` "
+        "(the `baku_sbr` policy reads `sbr.weight`)."
+    )
+
+
+def _write_card(root: Path, dataset, report: dict) -> None:
+    from lerobot.datasets import create_lerobot_dataset_card
+
+    card = create_lerobot_dataset_card(
+        tags=["lerobot-sbr", "sbr", "behavior-retrieval"],
+        dataset_info=dataset.meta.info,
+        license="apache-2.0",
+        repo_id=report["output"]["repo_id"],
+        dataset_description=card_description(report),
+    )
+    card.save(root / "README.md")
+
+
+def _push(repo_id: str, root: Path, report: dict) -> None:
+    from lerobot.datasets import LeRobotDataset
+
+    dataset = LeRobotDataset(repo_id, root=root)
+    dataset.push_to_hub(tags=["lerobot-sbr", "sbr"], dataset_description=card_description(report))
+
+
+def summary_lines(outcome: RetrieveOutcome) -> list[str]:
+    """A human-readable summary of a run (dry run: per δ)."""
+    lines = [
+        f"Expert: {outcome.num_expert_episodes} episodes, {outcome.num_expert_frames} frames; imperfect: "
+        f"{outcome.num_imperfect_frames} frames."
+    ]
+    lines.append(f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7}  retrieved per step")
+    for delta, r in outcome.results.items():
+        lines.append(
+            f"{delta:>7.4g} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d}  "
+            f"{r.counts}"
+        )
+    if outcome.output_root is not None:
+        out = outcome.report["output"]
+        lines.append(
+            f"Segments: {len(outcome.segments)} from "
+            f"{len({s.source_episode for s in outcome.segments})} imperfect episodes."
+        )
+        lines.append(
+            f"Wrote {out['num_episodes']} episodes ({out['num_frames']} frames) to {outcome.output_root} "
+            f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"
+        )
+        lines.append(
+            f"Next: lerobot-train --dataset.repo_id={outcome.output_repo_id} "
+            f"--dataset.root={outcome.output_root} --policy.type=act --policy.push_to_hub=false"
+        )
+    return lines
