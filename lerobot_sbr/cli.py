@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import sys
+from pathlib import Path
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.search import SEARCH_MODES
@@ -22,8 +24,13 @@ def _add_retrieve_parser(sub) -> None:
         "from the expert states through the imperfect episodes, and write the expert episodes plus the "
         "retrieved segments (with per-frame weights) as a new LeRobotDataset v3.",
     )
+    p.add_argument(
+        "--config",
+        help="JSON file of defaults for these flags (keys like repo_id, delta, k); "
+        "flags given on the command line win.",
+    )
     src = p.add_argument_group("source dataset")
-    src.add_argument("--repo-id", required=True, help="Source LeRobotDataset repo id, e.g. user/pour_tea.")
+    src.add_argument("--repo-id", help="Source LeRobotDataset repo id, e.g. user/pour_tea (required).")
     src.add_argument("--root", help="Local folder of the source dataset (otherwise the hub / HF cache).")
     src.add_argument("--revision", help="Hub revision of the source dataset.")
     ex = p.add_argument_group("expert episodes (exactly one)")
@@ -119,8 +126,35 @@ def _resolve_device(device: str) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
+def _apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[str]) -> None:
+    """Fills flags not given on the command line from the JSON file of ``--config``."""
+    path = Path(args.config)
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SBRError(f"Cannot read --config {path}: {e}.") from e
+    sub = parser._subparsers._group_actions[0].choices[args.command]  # noqa: SLF001
+    known = {a.dest: a for a in sub._actions}  # noqa: SLF001
+    given = {
+        a.dest
+        for a in sub._actions  # noqa: SLF001
+        for opt in a.option_strings
+        if any(x == opt or x.startswith(opt + "=") for x in argv)
+    }
+    for key, value in values.items():
+        if key not in known or key in ("config", "help"):
+            raise SBRError(f"--config {path}: unknown key {key!r}; keys are flag names with '_' for '-'.")
+        if key not in given:
+            setattr(args, key, value)
+
+
 def _run_retrieve(args: argparse.Namespace) -> int:
     from lerobot_sbr.retrieval import RetrieveOptions, run_retrieve, summary_lines
+
+    if not args.repo_id:
+        raise SBRError("--repo-id is required (on the command line or in --config).")
+    if isinstance(args.delta, int | float):
+        args.delta = [float(args.delta)]
 
     opts = RetrieveOptions(
         repo_id=args.repo_id,
@@ -188,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `lerobot-sbr` console script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     os.environ.setdefault(
         "SVT_LOG", "1"
     )  # SVT-AV1 (LeRobot's video encoder) prints banners at its default level
@@ -199,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger(noisy).setLevel(logging.WARNING if not args.verbose else logging.DEBUG)
     commands = {"retrieve": _run_retrieve, "make-dataset": _run_make_dataset}
     try:
+        if getattr(args, "config", None):
+            _apply_config(args, parser, list(sys.argv[1:] if argv is None else argv))
         return commands[args.command](args)
     except SBRError as e:
         print(f"lerobot-sbr {args.command}: error: {e}", file=sys.stderr)

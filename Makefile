@@ -1,0 +1,48 @@
+# Quick start: `make demo` (retrieval on the embedded toy dataset) and `make test`. Both create the venv first.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+DATA := data/generated
+export HF_HUB_OFFLINE ?= 1
+export SVT_LOG ?= 1
+
+.PHONY: venv demo test lint bench clean-data sysdeps
+
+# Python 3.12: from pyenv when it has one, else python3.12 on PATH.
+PYTHON312 := $(shell for c in "$$(command -v pyenv >/dev/null && PYENV_VERSION=$$(pyenv versions --bare | \
+	grep -E '^3\.12' | tail -1) pyenv which python 2>/dev/null)" "$$(command -v python3.12)"; do \
+	[ -n "$$c" ] && "$$c" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && \
+	echo "$$c" && break; done)
+
+$(VENV)/.installed: pyproject.toml
+	@test -n "$(PYTHON312)" || { echo "Python 3.12 not found (install it, e.g. pyenv install 3.12)"; exit 1; }
+	$(PYTHON312) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+# torchcodec needs FFmpeg's shared libraries; without them LeRobot falls back to PyAV (slower, noisier).
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q libavutil && command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null) \
+		|| echo "ffmpeg not installed; LeRobot will decode videos with PyAV"; fi
+
+$(DATA)/toy_reach/meta/info.json: | venv
+	$(VENV)/bin/lerobot-sbr make-dataset toy-reach --out $(DATA)/toy_reach --image-size 48 --force
+
+demo: venv sysdeps $(DATA)/toy_reach/meta/info.json
+	$(VENV)/bin/lerobot-sbr retrieve --config configs/retrieve/toy_reach.json --no-progress
+
+test: venv sysdeps
+	$(PY) -m pytest -q
+
+lint: venv
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
+
+bench: venv
+	$(PY) benchmarks/search_scaling.py
+
+clean-data:
+	rm -rf $(DATA)
