@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.image_features import IMAGE_FEATURES, ImageFeatureOptions
 from lerobot_sbr.search import SEARCH_MODES
 from lerobot_sbr.world_model_training import ENCODER_MODES, WorldModelConfig
 
@@ -70,6 +71,22 @@ def _add_retrieve_parser(sub) -> None:
         default=9,
         help="Context frames (weight 0) after each segment: the policy's action chunk - 1.",
     )
+    im = p.add_argument_group("camera features")
+    im.add_argument(
+        "--image-features",
+        choices=IMAGE_FEATURES,
+        default=None,
+        help="How camera frames enter the state: frozen R3M/ResNet-18 features, 'scratch' (a small "
+        "conv encoder trained with the world model; works offline) or none. Default r3m18 when the "
+        "dataset has cameras.",
+    )
+    im.add_argument("--cameras", nargs="+", help="Camera keys to use (default: all observation.images.*).")
+    im.add_argument(
+        "--r3m-weights", help="R3M weights: a local file (hub or original layout) or a hub repo id."
+    )
+    im.add_argument("--resnet-weights", help="ImageNet ResNet-18 state dict (default: torchvision's cache).")
+    im.add_argument("--scratch-size", type=int, default=32, help="Frame side for --image-features scratch.")
+    im.add_argument("--cache-dir", help="Feature cache folder (default: under the LeRobot cache).")
     wm = p.add_argument_group("state encoder")
     defaults = WorldModelConfig()
     wm.add_argument(
@@ -156,6 +173,7 @@ def _run_retrieve(args: argparse.Namespace) -> int:
     if isinstance(args.delta, int | float):
         args.delta = [float(args.delta)]
 
+    device = _resolve_device(args.device)
     opts = RetrieveOptions(
         repo_id=args.repo_id,
         root=args.root,
@@ -182,7 +200,17 @@ def _run_retrieve(args: argparse.Namespace) -> int:
         ),
         context_before=args.context_before,
         context_after=args.context_after,
-        device=_resolve_device(args.device),
+        image=ImageFeatureOptions(
+            kind=args.image_features,
+            cameras=args.cameras,
+            r3m_weights=args.r3m_weights,
+            resnet_weights=args.resnet_weights,
+            scratch_size=args.scratch_size,
+            cache_dir=args.cache_dir,
+            device=device,
+            progress=not args.no_progress,
+        ),
+        device=device,
         output_repo_id=args.output_repo_id,
         output_root=args.output_root,
         force=args.force,

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from lerobot_sbr.camera_frames import decode_episode_frames
 from lerobot_sbr.dataset_io import DEFAULT_KEYS, SourceData
 from lerobot_sbr.errors import SBRError
 
@@ -80,30 +81,6 @@ def _task_names(dataset) -> dict[int, str]:
     return {int(i): str(name) for name, i in zip(tasks.index, tasks["task_index"], strict=True)}
 
 
-def _decode_episode_frames(source: SourceData, key: str, episode: int, rows: slice) -> np.ndarray:
-    """Decodes the frames of one episode slice of one camera in a single call; returns (T, H, W, C) uint8."""
-    from lerobot.datasets.video_utils import decode_video_frames
-
-    dataset = source.dataset
-    ep_meta = dataset.meta.episodes[episode]
-    from_ts = float(ep_meta[f"videos/{key}/from_timestamp"])
-    timestamps = dataset.hf_dataset.with_format("numpy", columns=["timestamp"])[rows]["timestamp"]
-    path = Path(dataset.root) / dataset.meta.get_video_file_path(episode, key)
-    try:
-        frames = decode_video_frames(
-            path,
-            [from_ts + float(t) for t in np.asarray(timestamps).reshape(-1)],
-            dataset.tolerance_s,
-            return_uint8=True,
-        )
-    except Exception as e:
-        raise SBRError(
-            f"Could not decode {path} (camera {key}, episode {episode}): {type(e).__name__}: {e}. "
-            "The video file may be corrupt; re-download the dataset."
-        ) from e
-    return frames.permute(0, 2, 3, 1).contiguous().numpy()
-
-
 def _image_to_array(value) -> np.ndarray:
     return np.asarray(value.convert("RGB")) if hasattr(value, "convert") else np.asarray(value)
 
@@ -117,7 +94,7 @@ def write_episode(dataset_out, episode: OutputEpisode, features: dict, task_name
     plain_keys = [k for k, ft in features.items() if k not in SBR_FEATURES and ft["dtype"] != "video"]
     columns = hf.with_format("numpy", columns=plain_keys + ["task_index"])[rows]
     videos = {
-        key: _decode_episode_frames(source, key, episode.source_episode, rows)
+        key: decode_episode_frames(source.dataset, key, episode.source_episode, rows)
         for key, ft in features.items()
         if ft["dtype"] == "video"
     }

@@ -19,6 +19,7 @@ from lerobot_sbr.dataset_io import (
     select_expert_episodes,
 )
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
 from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
 from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
 from lerobot_sbr.segments import EXPERT_STEP, Segment, group_segments, segment_frame_labels
@@ -49,6 +50,7 @@ class RetrieveOptions:
     search: str = "trace"
     encoder: str = "world_model"
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
+    image: ImageFeatureOptions = field(default_factory=ImageFeatureOptions)
     context_before: int = 0
     context_after: int = 9
     device: str = "cpu"
@@ -147,6 +149,17 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
             main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
         )
         imperfect_eps = [ep for ep in main.episodes if ep not in set(expert_eps)]
+    image_kind, main_cams = camera_arrays(main, opts.image)
+    expert_cams = main_cams if expert is main else camera_arrays(expert, opts.image)[1]
+    main_images = expert_images = None
+    if image_kind == "scratch":
+        main_images = np.stack(list(main_cams.values()), axis=1)
+        expert_images = np.stack(list(expert_cams.values()), axis=1)
+    else:
+        for src, cams in (
+            ((main, main_cams), (expert, expert_cams)) if expert is not main else ((main, main_cams),)
+        ):
+            src.blocks.extend(cams.items())
     if not imperfect_eps:
         raise SBRError(
             f"All {len(expert_eps)} episodes are expert, so there is no imperfect data to retrieve "
@@ -158,6 +171,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     imperfect_rows = np.flatnonzero(np.isin(main.episode_index, imperfect_eps))
     if expert is main:
         all_states, all_actions, all_episodes = main.states, main.actions, main.episode_index
+        all_images = main_images
         expert_slice = expert_rows
         imperfect_slice = imperfect_rows
     else:
@@ -165,6 +179,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         all_states = np.concatenate([main.states, expert.states])
         all_actions = np.concatenate([main.actions, expert.actions])
         all_episodes = np.concatenate([main.episode_index, expert.episode_index + offset])
+        all_images = None if main_images is None else np.concatenate([main_images, expert_images])
         expert_slice = expert_rows + len(main.episode_index)
         imperfect_slice = imperfect_rows
 
@@ -173,7 +188,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     states = standardizer.transform(all_states)
     actions = standardize_actions(all_actions)
     latents, _, train_log = embed(
-        states, actions, all_episodes, opts.encoder, opts.world_model, opts.device, opts.progress
+        states, actions, all_episodes, opts.encoder, opts.world_model, opts.device, opts.progress, all_images
     )
     timings["embed"] = time.perf_counter() - t
 
@@ -209,6 +224,12 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         "num_expert_frames": int(len(expert_rows)),
         "num_imperfect_frames": int(len(imperfect_rows)),
         "state_blocks": dict(zip(standardizer.block_names, standardizer.block_dims, strict=True)),
+        "image_features": {
+            "kind": image_kind,
+            "cameras": list(main_cams),
+            "scratch_frames": None if main_images is None else list(main_images.shape[1:]),
+            "cache": {k: round(v, 3) if isinstance(v, float) else v for k, v in opts.image.stats.items()},
+        },
         "parameters": {
             "delta": opts.deltas[0] if len(opts.deltas) == 1 else opts.deltas,
             "k": opts.k,

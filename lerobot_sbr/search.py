@@ -38,8 +38,8 @@ class SearchConfig:
     k: int = 10
     gamma: float = 0.9
     mode: SearchMode = "trace"
-    query_chunk: int = 8192
-    reference_chunk: int = 8192
+    query_chunk: int = 4096
+    reference_chunk: int = 2048
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -103,8 +103,8 @@ class SearchResult:
 def nearest_distances(
     queries: torch.Tensor,
     references: torch.Tensor,
-    query_chunk: int = 8192,
-    reference_chunk: int = 8192,
+    query_chunk: int = 4096,
+    reference_chunk: int = 2048,
     out: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Euclidean distance from each query to its nearest reference, block by block.
@@ -125,12 +125,18 @@ def nearest_distances(
         raise SBRError("The reference set is empty; select at least one expert episode.")
     if out is None:
         out = torch.full((len(queries),), float("inf"), dtype=queries.dtype, device=queries.device)
+    ref_sq = (references * references).sum(dim=1)
     for i in range(0, len(queries), query_chunk):
         q = queries[i : i + query_chunk]
-        best = out[i : i + query_chunk]
+        best_sq = torch.full((len(q),), float("inf"), dtype=q.dtype, device=q.device)
         for j in range(0, len(references), reference_chunk):
-            block = torch.cdist(q, references[j : j + reference_chunk], compute_mode="use_mm_for_euclid_dist")
-            torch.minimum(best, block.min(dim=1).values, out=best)
+            r = references[j : j + reference_chunk]
+            # ||r||^2 - 2 q.r per block; ||q||^2 is added once per query after the minimum.
+            block = torch.addmm(ref_sq[j : j + reference_chunk].unsqueeze(0), q, r.T, alpha=-2.0)
+            torch.minimum(best_sq, block.amin(dim=1), out=best_sq)
+            del block
+        dist = (best_sq + (q * q).sum(dim=1)).clamp_min_(0).sqrt_()
+        torch.minimum(out[i : i + query_chunk], dist, out=out[i : i + query_chunk])
     return out
 
 

@@ -16,8 +16,39 @@ def _mlp(in_dim: int, hidden_dim: int, out_dim: int, num_layers: int) -> nn.Sequ
     return nn.Sequential(*layers)
 
 
+class ConvImageEncoder(nn.Module):
+    """A small conv net from a low-resolution RGB frame to a feature vector (the ``scratch`` image encoder).
+
+    Args:
+        size: Side of the (square) input frames.
+        out_dim: Feature width.
+        channels: Conv channels.
+    """
+
+    def __init__(self, size: int, out_dim: int = 64, channels: int = 32):
+        super().__init__()
+        # A 4x4 patchify layer first: on a CPU, full-resolution 3x3 convs cost several times more.
+        patch = 4 if size >= 16 else 1
+        layers: list[nn.Module] = [nn.Conv2d(3, channels, patch, stride=patch), nn.Mish()]
+        side = size // patch
+        while side > 4:
+            layers += [nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.Mish()]
+            side = (side + 1) // 2
+        self.conv = nn.Sequential(*layers)
+        self.head = nn.Sequential(
+            nn.Flatten(), nn.Linear(channels * side * side, out_dim), nn.LayerNorm(out_dim)
+        )
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """Features of normalised frames ``(B, 3, size, size)``."""
+        return self.head(self.conv(images))
+
+
 class WorldModel(nn.Module):
-    """Encoder ``z = q(s)``, dynamics ``z' = d(z, a)`` and decoder ``s = p(z)``, all small MLPs.
+    """Encoder ``z = q(s)``, dynamics ``z' = d(z, a)`` and decoder ``s = p(z)``, all small networks.
+
+    With ``image_shape`` the state also holds low-resolution camera frames: a shared conv encoder
+    (:class:`ConvImageEncoder`) feeds the encoder MLP, and a second decoder head reconstructs the frames.
 
     Args:
         state_dim: Width of the (standardised) state vector.
@@ -25,6 +56,8 @@ class WorldModel(nn.Module):
         latent_dim: Width of the latent ``z``.
         hidden_dim: Width of the hidden layers.
         num_layers: Hidden layers per MLP.
+        image_shape: ``(cameras, 3, size, size)`` of the frames, or None for vector states only.
+        image_feature_dim: Conv feature width per camera.
     """
 
     def __init__(
@@ -34,49 +67,98 @@ class WorldModel(nn.Module):
         latent_dim: int = 32,
         hidden_dim: int = 256,
         num_layers: int = 2,
+        image_shape: tuple[int, int, int, int] | None = None,
+        image_feature_dim: int = 64,
     ):
         super().__init__()
-        self.encoder = _mlp(state_dim, hidden_dim, latent_dim, num_layers)
+        self.image_shape = tuple(image_shape) if image_shape is not None else None
+        image_in = 0
+        if self.image_shape is not None:
+            cams, _, size, _ = self.image_shape
+            self.image_encoder = ConvImageEncoder(size, image_feature_dim)
+            self.image_decoder = _mlp(latent_dim, hidden_dim, cams * 3 * size * size, 1)
+            # Start from the mean frame: a random head would make the first losses ~pixels times too large.
+            nn.init.zeros_(self.image_decoder[-1].weight)
+            nn.init.zeros_(self.image_decoder[-1].bias)
+            image_in = cams * image_feature_dim
+            self.register_buffer("image_mean", torch.zeros(cams, 1, 1, 1))
+            self.register_buffer("image_scale", torch.ones(cams, 1, 1, 1))
+        self.encoder = _mlp(state_dim + image_in, hidden_dim, latent_dim, num_layers)
         self.dynamics = _mlp(latent_dim + action_dim, hidden_dim, latent_dim, num_layers)
         self.decoder = _mlp(latent_dim, hidden_dim, state_dim, num_layers)
 
-    def encode(self, states: torch.Tensor) -> torch.Tensor:
-        """Returns ``q(s)`` for states of shape (..., state_dim)."""
-        return self.encoder(states)
+    def set_image_stats(self, images: torch.Tensor) -> None:
+        """Fits per-camera pixel statistics on uint8 frames ``(N, cameras, 3, size, size)``.
+
+        Frames are then centred and divided by std * sqrt(pixels), so each camera's frame, like every state
+        block, has an expected squared norm of 1.
+        """
+        x = images.float() / 255.0
+        dims = (0, 2, 3, 4)
+        mean = x.mean(dim=dims).view(-1, 1, 1, 1)
+        std = x.std(dim=dims).clamp_min(1e-3).view(-1, 1, 1, 1)
+        pixels = images.shape[2] * images.shape[3] * images.shape[4]
+        self.image_mean.copy_(mean)
+        self.image_scale.copy_(std * pixels**0.5)
+
+    def normalize_images(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 frames ``(..., cameras, 3, size, size)`` to normalised floats."""
+        return (images.float() / 255.0 - self.image_mean) / self.image_scale
+
+    def encode(self, states: torch.Tensor, images: torch.Tensor | None = None) -> torch.Tensor:
+        """Returns ``q(s)`` for states of shape (..., state_dim) and, with cameras, normalised frames of
+        shape (..., cameras, 3, size, size)."""
+        if self.image_shape is None:
+            return self.encoder(states)
+        if images is None:
+            raise ValueError("This world model was trained with camera frames; pass them to encode().")
+        lead = states.shape[:-1]
+        feats = self.image_encoder(images.reshape(-1, *images.shape[-3:])).reshape(*lead, -1)
+        return self.encoder(torch.cat([states, feats], dim=-1))
 
     def step(self, latents: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Returns the predicted next latent ``d(z, a)``."""
         return self.dynamics(torch.cat([latents, actions], dim=-1))
 
     def decode(self, latents: torch.Tensor) -> torch.Tensor:
-        """Returns the reconstructed state ``p(z)``."""
+        """Returns the reconstructed state vector ``p(z)``."""
         return self.decoder(latents)
 
     def loss(
-        self, states: torch.Tensor, actions: torch.Tensor, lam: float, use_dynamics: bool = True
+        self,
+        states: torch.Tensor,
+        actions: torch.Tensor,
+        lam: float,
+        use_dynamics: bool = True,
+        images: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """Paper eq. 3 on a batch of windows.
 
         A window holds H+1 consecutive frames ``s_0..s_H`` and their actions ``a_0..a_H``. From
         ``ẑ_0 = q(s_0)`` the dynamics roll out ``ẑ_{t+1} = d(ẑ_t, a_t)`` for t = 0..H-1; the latent term
         ``λ^t ||ẑ_{t+1} - sg(q(s_{t+1}))||²`` compares each prediction with the stop-gradient encoding of the
-        real next state, and the reconstruction term ``λ^t ||s_t - p(q(s_t))||²`` covers every frame t = 0..H.
-        Squared norms are summed over dimensions and averaged over the batch.
+        real next state, and the reconstruction term ``λ^t ||s_t - p(q(s_t))||²`` covers every frame t = 0..H
+        (camera frames included when the model has them). Squared norms are summed over dimensions and
+        averaged over the batch.
 
         Args:
             states: Shape (B, H+1, state_dim).
             actions: Shape (B, H+1, action_dim); the last action is unused.
             lam: The decay λ in (0, 1].
             use_dynamics: False trains a plain autoencoder (reconstruction term only).
+            images: Normalised frames (B, H+1, cameras, 3, size, size) when the model has cameras.
 
         Returns:
             The scalar loss and its two parts as floats.
         """
         horizon = states.shape[1] - 1
         decay = lam ** torch.arange(horizon + 1, device=states.device, dtype=states.dtype)
-        latents = self.encode(states)
-        recon = ((self.decode(latents) - states) ** 2).sum(-1).mean(0)
-        recon_loss = (decay * recon).sum()
+        latents = self.encode(states, images)
+        recon = ((self.decode(latents) - states) ** 2).sum(-1)
+        if self.image_shape is not None:
+            target = images.reshape(*images.shape[:2], -1)
+            recon = recon + ((self.image_decoder(latents) - target) ** 2).sum(-1)
+        recon_loss = (decay * recon.mean(0)).sum()
         latent_loss = torch.zeros((), device=states.device, dtype=states.dtype)
         if use_dynamics and horizon > 0:
             targets = latents[:, 1:].detach()

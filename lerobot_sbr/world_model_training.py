@@ -118,6 +118,7 @@ def train_world_model(
     mode: EncoderMode = "world_model",
     device: str = "cpu",
     progress: bool = True,
+    images: np.ndarray | torch.Tensor | None = None,
 ) -> tuple[WorldModel, TrainingLog]:
     """Trains the world model (or a plain autoencoder) on all episodes.
 
@@ -129,6 +130,8 @@ def train_world_model(
         mode: ``world_model`` (eq. 3) or ``autoencoder`` (reconstruction term only).
         device: Torch device.
         progress: Show a tqdm bar.
+        images: Optional uint8 camera frames (N, cameras, 3, size, size), encoded by a conv net trained
+            jointly (the ``scratch`` image features) and reconstructed by the decoder.
 
     Returns:
         The trained model (in eval mode) and a log of its losses.
@@ -146,9 +149,21 @@ def train_world_model(
 
     generator = torch.Generator(device="cpu").manual_seed(config.seed)
     torch.manual_seed(config.seed)
+    images_t = None if images is None else torch.as_tensor(np.asarray(images), device=device)
+    if images_t is not None and (
+        images_t.dtype != torch.uint8 or images_t.ndim != 5 or len(images_t) != len(states_t)
+    ):
+        raise SBRError("images must be uint8 (frames, cameras, 3, size, size) with one row per frame.")
     model = WorldModel(
-        states_t.shape[1], actions_t.shape[1], config.latent_dim, config.hidden_dim, config.num_layers
+        states_t.shape[1],
+        actions_t.shape[1],
+        config.latent_dim,
+        config.hidden_dim,
+        config.num_layers,
+        image_shape=None if images_t is None else tuple(images_t.shape[1:]),
     ).to(device)
+    if images_t is not None:
+        model.set_image_stats(images_t)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     log = TrainingLog(horizon=horizon)
     t0 = time.perf_counter()
@@ -157,8 +172,13 @@ def train_world_model(
     for _ in bar:
         pick = torch.randint(len(starts), (config.batch_size,), generator=generator).to(device)
         idx = starts[pick, None] + offsets[None, :]
+        window_images = None if images_t is None else model.normalize_images(images_t[idx])
         loss, parts = model.loss(
-            states_t[idx], actions_t[idx], config.lam, use_dynamics=mode == "world_model"
+            states_t[idx],
+            actions_t[idx],
+            config.lam,
+            use_dynamics=mode == "world_model",
+            images=window_images,
         )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -175,14 +195,23 @@ def train_world_model(
 
 @torch.no_grad()
 def encode_states(
-    model: WorldModel, states: np.ndarray, device: str = "cpu", batch_size: int = 65536, progress: bool = True
+    model: WorldModel,
+    states: np.ndarray,
+    device: str = "cpu",
+    batch_size: int = 4096,
+    progress: bool = True,
+    images: np.ndarray | torch.Tensor | None = None,
 ) -> np.ndarray:
-    """Returns ``q(s)`` for every row of ``states`` as a float32 array, in batches."""
+    """Returns ``q(s)`` for every row of ``states`` (and its uint8 frames) as a float32 array, in batches."""
     out = []
     bar = tqdm(range(0, len(states), batch_size), desc="Embedding states", disable=not progress)
     for i in bar:
         chunk = torch.as_tensor(np.asarray(states[i : i + batch_size], dtype=np.float32), device=device)
-        out.append(model.encode(chunk).float().cpu().numpy())
+        frames = None
+        if images is not None:
+            frames = torch.as_tensor(np.asarray(images[i : i + batch_size]), device=device)
+            frames = model.normalize_images(frames)
+        out.append(model.encode(chunk, frames).float().cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, model.encoder[-1].out_features), np.float32)
 
 
@@ -194,8 +223,11 @@ def embed(
     config: WorldModelConfig | None = None,
     device: str = "cpu",
     progress: bool = True,
+    images: np.ndarray | None = None,
 ) -> tuple[np.ndarray, WorldModel | None, TrainingLog | None]:
     """Maps standardised states to the space the search runs in, for one of the three encoder modes.
+
+    ``images`` (uint8 frames for the ``scratch`` image features) need a trained encoder, so not mode ``none``.
 
     Returns:
         The embeddings (N, latent_dim) — the states themselves for mode ``none`` — the model and its log.
@@ -203,11 +235,16 @@ def embed(
     if mode not in ENCODER_MODES:
         raise SBRError(f"Unknown encoder mode {mode!r}; choose one of {', '.join(ENCODER_MODES)}.")
     if mode == "none":
+        if images is not None:
+            raise SBRError(
+                "--encoder none searches on the raw states, which cannot hold scratch image features; use "
+                "--encoder world_model or autoencoder, or --image-features r3m18/resnet18/none."
+            )
         return np.asarray(states, dtype=np.float32), None, None
     model, log = train_world_model(
-        states, actions, episode_index, config or WorldModelConfig(), mode, device, progress
+        states, actions, episode_index, config or WorldModelConfig(), mode, device, progress, images
     )
-    return encode_states(model, states, device, progress=progress), model, log
+    return encode_states(model, states, device, progress=progress, images=images), model, log
 
 
 def config_dict(config: WorldModelConfig) -> dict:

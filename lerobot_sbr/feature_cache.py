@@ -1,0 +1,94 @@
+"""An on-disk cache of per-frame camera features, safe against runs killed mid-write."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+CACHE_VERSION = 1
+
+
+def default_cache_dir() -> Path:
+    """``$HF_LEROBOT_HOME/.sbr_cache/features`` (``~/.cache/huggingface/lerobot/...`` by default)."""
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return Path(HF_LEROBOT_HOME) / ".sbr_cache" / "features"
+
+
+def cache_key(fields: dict) -> str:
+    """A stable hash of the fields that identify one cache entry."""
+    blob = json.dumps({"version": CACHE_VERSION, **fields}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def _array_digest(array: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
+
+
+class FeatureCache:
+    """Arrays stored as ``<key>.npy`` with a ``<key>.json`` sidecar holding the key fields and a checksum.
+
+    The array is written to a temporary file and renamed into place before the sidecar is, so an entry is
+    only visible once complete; an entry whose checksum, shape or dtype does not match is treated as a miss
+    (and rewritten by the caller).
+
+    Args:
+        root: Cache folder.
+    """
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def _paths(self, key: str) -> tuple[Path, Path]:
+        return self.root / f"{key}.npy", self.root / f"{key}.json"
+
+    def load(self, key: str) -> np.ndarray | None:
+        """Returns the cached array, or None when missing or corrupt."""
+        data_path, meta_path = self._paths(key)
+        if not meta_path.exists() or not data_path.exists():
+            return None
+        try:
+            meta = json.loads(meta_path.read_text())
+            array = np.load(data_path, allow_pickle=False)
+        except (OSError, ValueError, json.JSONDecodeError) as e:
+            logger.warning("Feature cache entry %s is unreadable (%s); recomputing it.", data_path, e)
+            return None
+        if (
+            list(array.shape) != meta.get("shape")
+            or str(array.dtype) != meta.get("dtype")
+            or _array_digest(array) != meta.get("sha256")
+        ):
+            logger.warning(
+                "Feature cache entry %s is corrupt (checksum/shape mismatch); recomputing it.", data_path
+            )
+            return None
+        return array
+
+    def save(self, key: str, array: np.ndarray, fields: dict) -> Path:
+        """Writes ``array`` atomically under ``key``; returns the data path."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        data_path, meta_path = self._paths(key)
+        suffix = f".tmp-{os.getpid()}"
+        tmp_data = data_path.with_name(data_path.name + suffix)
+        tmp_meta = meta_path.with_name(meta_path.name + suffix)
+        with open(tmp_data, "wb") as f:
+            np.save(f, array, allow_pickle=False)
+            f.flush()
+            os.fsync(f.fileno())
+        meta = {
+            "fields": fields,
+            "shape": list(array.shape),
+            "dtype": str(array.dtype),
+            "sha256": _array_digest(array),
+        }
+        tmp_meta.write_text(json.dumps(meta, indent=1, default=str))
+        os.replace(tmp_data, data_path)
+        os.replace(tmp_meta, meta_path)
+        return data_path

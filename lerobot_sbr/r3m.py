@@ -1,0 +1,201 @@
+"""Frozen image encoders: R3M (ResNet-18/34/50) and ImageNet ResNet-18, with strict weight loading.
+
+R3M (Nair et al. 2022) is a torchvision ResNet with the classifier removed. The module here takes RGB floats
+in [0, 255] of any size, resizes them to 224x224, divides by 255 and applies the ImageNet normalisation
+itself, as R3M does. Weights come from a Hugging Face model repo (``surajnair/r3m-18`` holds a
+``pytorch_model.bin`` with ``convnet.*`` keys) or a local file in that layout or in the original release
+layout (``{"r3m": {"module.convnet.*": ...}}`` plus language-head keys, which are dropped). Nothing is ever
+downloaded silently in place of missing weights: a clear error names the alternatives.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from pathlib import Path
+
+import torch
+import torchvision
+from torch import nn
+from torch.nn import functional as F  # noqa: N812
+
+from lerobot_sbr.errors import SBRError
+
+logger = logging.getLogger(__name__)
+
+R3M_VARIANTS = {"r3m18": ("resnet18", 512), "r3m34": ("resnet34", 512), "r3m50": ("resnet50", 2048)}
+R3M_HUB_REPOS = {"r3m18": "surajnair/r3m-18", "r3m34": "surajnair/r3m-34", "r3m50": "surajnair/r3m-50"}
+HUB_WEIGHTS_FILE = "pytorch_model.bin"
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+INPUT_SIZE = 224
+RESNET18_IMAGENET_FILE = "resnet18-f37072fd.pth"
+
+_NO_WEIGHTS_FIX = (
+    "Pass a local weights file with --r3m-weights PATH, or use --image-features scratch (a small encoder "
+    "trained with the world model, fully offline) or --image-features none (no camera features)."
+)
+
+
+class FrozenImageEncoder(nn.Module):
+    """A ResNet trunk with ``fc = Identity`` and R3M's input handling.
+
+    Args:
+        arch: torchvision architecture name (resnet18, resnet34, resnet50).
+        out_dim: Feature width (512 or 2048).
+        input_size: Side the frames are resized to before the trunk.
+    """
+
+    def __init__(self, arch: str, out_dim: int, input_size: int = INPUT_SIZE):
+        super().__init__()
+        self.convnet = getattr(torchvision.models, arch)(weights=None)
+        self.convnet.fc = nn.Identity()
+        self.out_dim = out_dim
+        self.input_size = input_size
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """Features of RGB frames ``(B, 3, H, W)`` with values in [0, 255]; returns ``(B, out_dim)``."""
+        x = images.float()
+        if x.shape[-2:] != (self.input_size, self.input_size):
+            x = F.interpolate(
+                x,
+                size=(self.input_size, self.input_size),
+                mode="bilinear",
+                antialias=True,
+                align_corners=False,
+            )
+        x = (x / 255.0 - self.mean) / self.std
+        return self.convnet(x)
+
+
+def _read_checkpoint(path: Path) -> dict:
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise SBRError(
+            f"{path} is not a PyTorch checkpoint that can be loaded safely ({type(e).__name__}: "
+            f"{e}). {_NO_WEIGHTS_FIX}"
+        ) from e
+    if not isinstance(obj, dict):
+        raise SBRError(f"{path} holds a {type(obj).__name__}, not a state dict. {_NO_WEIGHTS_FIX}")
+    return obj
+
+
+def convnet_state_dict(checkpoint: dict, source: str) -> dict[str, torch.Tensor]:
+    """Extracts the ResNet trunk's weights from an R3M checkpoint in either layout.
+
+    Args:
+        checkpoint: ``{"convnet.<k>": ...}`` (hub layout) or ``{"r3m": {"module.convnet.<k>": ...}}``
+            (original release); other keys (the language head) are dropped.
+        source: Where it came from, for messages.
+
+    Returns:
+        A state dict for the torchvision ResNet (keys without the prefix).
+    """
+    inner = checkpoint.get("r3m", checkpoint)
+    if not isinstance(inner, dict):
+        raise SBRError(f"{source}: the 'r3m' entry is not a state dict. {_NO_WEIGHTS_FIX}")
+    out = {}
+    for key, value in inner.items():
+        for prefix in ("module.convnet.", "convnet."):
+            if key.startswith(prefix):
+                out[key[len(prefix) :]] = value
+                break
+    if not out:
+        raise SBRError(
+            f"{source} has no 'convnet.*' (or 'r3m' -> 'module.convnet.*') weights; it is not an R3M "
+            f"checkpoint. {_NO_WEIGHTS_FIX}"
+        )
+    return {k: v for k, v in out.items() if not k.startswith("fc.")}
+
+
+def load_strict(model: nn.Module, state_dict: dict[str, torch.Tensor], source: str) -> None:
+    """Loads ``state_dict`` into ``model``, raising :class:`SBRError` on missing keys or wrong shapes."""
+    expected = model.state_dict()
+    missing = sorted(k for k in expected if k not in state_dict)
+    unexpected = sorted(k for k in state_dict if k not in expected)
+    wrong = sorted(
+        k for k in expected if k in state_dict and tuple(state_dict[k].shape) != tuple(expected[k].shape)
+    )
+    if missing or unexpected or wrong:
+        detail = []
+        if missing:
+            detail.append(f"missing {len(missing)} key(s), e.g. {missing[:3]}")
+        if unexpected:
+            detail.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:3]}")
+        if wrong:
+            k = wrong[0]
+            detail.append(
+                f"{len(wrong)} wrong shape(s), e.g. {k}: {tuple(state_dict[k].shape)} instead of "
+                f"{tuple(expected[k].shape)}"
+            )
+        raise SBRError(
+            f"The weights in {source} do not fit this architecture: {'; '.join(detail)}. Check that "
+            f"the file matches the chosen --image-features variant. {_NO_WEIGHTS_FIX}"
+        )
+    model.load_state_dict(state_dict, strict=True)
+
+
+def resolve_r3m_weights(variant: str, weights: str | None) -> Path:
+    """Finds the weights file: a local path, or a hub repo id (default: the variant's R3M repo)."""
+    if weights is not None and Path(weights).expanduser().exists():
+        return Path(weights).expanduser()
+    repo_id = weights or R3M_HUB_REPOS[variant]
+    if weights is not None and (weights.startswith((".", "/", "~")) or weights.count("/") != 1):
+        raise SBRError(f"R3M weights file {weights} does not exist. {_NO_WEIGHTS_FIX}")
+    try:
+        from huggingface_hub import hf_hub_download
+
+        return Path(hf_hub_download(repo_id, HUB_WEIGHTS_FILE))
+    except Exception as e:
+        raise SBRError(
+            f"Could not get R3M weights '{HUB_WEIGHTS_FILE}' from the hub repo {repo_id} "
+            f"({type(e).__name__}; offline or wrong id?). {_NO_WEIGHTS_FIX}"
+        ) from e
+
+
+def load_r3m(variant: str = "r3m18", weights: str | None = None) -> FrozenImageEncoder:
+    """Builds an R3M encoder in eval mode with its weights loaded.
+
+    Args:
+        variant: ``r3m18``, ``r3m34`` or ``r3m50``.
+        weights: A local file, a hub repo id, or None for the variant's default hub repo.
+    """
+    if variant not in R3M_VARIANTS:
+        raise SBRError(f"Unknown R3M variant {variant!r}; choose one of {sorted(R3M_VARIANTS)}.")
+    arch, dim = R3M_VARIANTS[variant]
+    path = resolve_r3m_weights(variant, weights)
+    model = FrozenImageEncoder(arch, dim)
+    load_strict(model.convnet, convnet_state_dict(_read_checkpoint(path), str(path)), str(path))
+    model.weights_path = str(path)
+    return model.eval()
+
+
+def load_imagenet_resnet18(weights: str | None = None) -> FrozenImageEncoder:
+    """ImageNet ResNet-18 from a local file or torchvision's cache (``<hub>/checkpoints``); no download."""
+    if weights is not None:
+        path = Path(weights).expanduser()
+    else:
+        path = Path(torch.hub.get_dir()) / "checkpoints" / RESNET18_IMAGENET_FILE
+    if not path.exists():
+        raise SBRError(
+            f"ImageNet ResNet-18 weights not found at {path}. Pass --resnet-weights PATH (a "
+            f"torchvision resnet18 state dict), or use --image-features scratch or none."
+        )
+    model = FrozenImageEncoder("resnet18", 512)
+    state = _read_checkpoint(path)
+    state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+    load_strict(model.convnet, state, str(path))
+    model.weights_path = str(path)
+    return model.eval()
+
+
+def file_sha256(path: str | Path, limit: int | None = None) -> str:
+    """SHA-256 of a file (for cache keys)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:limit] if limit else h.hexdigest()
