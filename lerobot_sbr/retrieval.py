@@ -75,6 +75,8 @@ class RetrieveOutcome:
     num_expert_episodes: int
     num_expert_frames: int
     num_imperfect_frames: int
+    imperfect_episode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def resolve_output(opts: RetrieveOptions) -> tuple[str, Path]:
@@ -256,6 +258,8 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
             len(expert_eps),
             len(expert_rows),
             len(imperfect_rows),
+            main.episode_index[imperfect_rows],
+            main.frame_index[imperfect_rows],
         )
 
     result = results[opts.deltas[0]]
@@ -350,6 +354,8 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         len(expert_eps),
         len(expert_rows),
         len(imperfect_rows),
+        imperfect_episode,
+        imperfect_frame,
     )
 
 

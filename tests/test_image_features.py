@@ -1,0 +1,144 @@
+"""Camera features from real LeRobotDataset videos: shapes, frame order, the feature cache."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torchvision
+
+import lerobot_sbr.image_features as image_features
+from lerobot_sbr.dataset_io import load_lerobot_dataset, read_source
+from lerobot_sbr.errors import SBRError
+from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
+
+EPISODES = 3
+LENGTH = 12
+
+
+def _frame(camera: int, episode: int, t: int) -> np.ndarray:
+    """Brightness encodes the frame index; the camera is told apart by which channel carries it."""
+    img = np.full((32, 32, 3), 30, dtype=np.uint8)
+    img[..., camera] = 20 + 18 * t + 5 * episode
+    return img
+
+
+@pytest.fixture(scope="module")
+def video_dataset(tmp_path_factory) -> Path:
+    from lerobot.datasets import LeRobotDataset
+
+    root = tmp_path_factory.mktemp("cams") / "two_cams"
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": None},
+        "action": {"dtype": "float32", "shape": (2,), "names": None},
+        "observation.images.front": {
+            "dtype": "video",
+            "shape": (32, 32, 3),
+            "names": ["height", "width", "channels"],
+        },
+        "observation.images.wrist": {
+            "dtype": "video",
+            "shape": (32, 32, 3),
+            "names": ["height", "width", "channels"],
+        },
+    }
+    ds = LeRobotDataset.create("test/two_cams", fps=10, features=features, root=root, use_videos=True)
+    for ep in range(EPISODES):
+        for t in range(LENGTH):
+            ds.add_frame(
+                {
+                    "observation.state": np.array([ep, t], dtype=np.float32),
+                    "action": np.zeros(2, dtype=np.float32),
+                    "observation.images.front": _frame(0, ep, t),
+                    "observation.images.wrist": _frame(1, ep, t),
+                    "task": "t",
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+    return root
+
+
+def _source(root: Path):
+    return read_source(load_lerobot_dataset("test/two_cams", root))
+
+
+def test_scratch_frames_have_the_right_shape_in_frame_order(video_dataset, tmp_path):
+    opts = ImageFeatureOptions(
+        kind="scratch", scratch_size=8, cache_dir=str(tmp_path / "cache"), progress=False
+    )
+    kind, arrays = camera_arrays(_source(video_dataset), opts)
+    assert kind == "scratch" and list(arrays) == ["observation.images.front", "observation.images.wrist"]
+    for channel, key in enumerate(arrays):
+        frames = arrays[key]
+        assert frames.shape == (EPISODES * LENGTH, 3, 8, 8) and frames.dtype == np.uint8
+        brightness = frames[:, channel].reshape(len(frames), -1).mean(axis=1)
+        expected = np.array([20 + 18 * t + 5 * ep for ep in range(EPISODES) for t in range(LENGTH)], float)
+        # Lossy AV1 at 32x32: values within a few grey levels, and strictly in frame order within an episode.
+        assert np.abs(brightness - expected).max() < 12
+        for ep in range(EPISODES):
+            assert np.all(np.diff(brightness[ep * LENGTH : (ep + 1) * LENGTH]) > 0)
+
+
+def test_pretrained_features_and_cameras_subset(video_dataset, tmp_path):
+    torch.manual_seed(0)
+    net = torchvision.models.resnet18(weights=None)
+    weights = tmp_path / "r3m.bin"
+    torch.save({f"convnet.{k}": v for k, v in net.state_dict().items() if not k.startswith("fc.")}, weights)
+    opts = ImageFeatureOptions(
+        kind="r3m18",
+        r3m_weights=str(weights),
+        cameras=["wrist"],
+        cache_dir=str(tmp_path / "cache"),
+        progress=False,
+    )
+    _, arrays = camera_arrays(_source(video_dataset), opts)
+    assert list(arrays) == ["observation.images.wrist"]
+    feats = arrays["observation.images.wrist"]
+    assert feats.shape == (EPISODES * LENGTH, 512) and feats.dtype == np.float32
+    assert np.isfinite(feats).all() and feats.std(axis=0).max() > 0
+    with pytest.raises(SBRError, match="--cameras names 'side'"):
+        camera_arrays(_source(video_dataset), ImageFeatureOptions(kind="scratch", cameras=["side"]))
+
+
+def test_cache_hit_decodes_nothing(video_dataset, tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    first_opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
+    _, first = camera_arrays(_source(video_dataset), first_opts)
+    assert first_opts.stats["cache_misses"] == 2
+
+    def no_decode(*args, **kwargs):
+        raise AssertionError("a warm cache must not decode any video")
+
+    monkeypatch.setattr(image_features, "iter_episode_frames", no_decode)
+    second_opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
+    _, second = camera_arrays(_source(video_dataset), second_opts)
+    assert second_opts.stats == {"cache_hits": 2}
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key])
+    # Another resolution is another entry: it must decode.
+    with pytest.raises(AssertionError, match="must not decode"):
+        camera_arrays(
+            _source(video_dataset),
+            ImageFeatureOptions(kind="scratch", scratch_size=16, cache_dir=str(cache), progress=False),
+        )
+
+
+def test_corrupt_or_half_written_entries_are_rebuilt(video_dataset, tmp_path):
+    cache = tmp_path / "cache"
+    opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
+    _, good = camera_arrays(_source(video_dataset), opts)
+    data_files = sorted(cache.glob("*.npy"))
+    assert len(data_files) == 2
+    raw = bytearray(data_files[0].read_bytes())
+    raw[-10] ^= 0xFF
+    data_files[0].write_bytes(bytes(raw))
+    data_files[1].with_suffix(".json").unlink()  # as if killed between writing the data and its sidecar
+    opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
+    _, rebuilt = camera_arrays(_source(video_dataset), opts)
+    assert opts.stats["cache_misses"] == 2
+    for key in good:
+        np.testing.assert_array_equal(good[key], rebuilt[key])
+    opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
+    camera_arrays(_source(video_dataset), opts)
+    assert opts.stats == {"cache_hits": 2}
