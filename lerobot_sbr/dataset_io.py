@@ -67,16 +67,16 @@ class SourceData:
         return sorted(self.episode_lengths)
 
 
-def _check_codebase_version(root: Path) -> None:
+def _check_codebase_version(root: Path, flag: str = "--root") -> None:
     info_path = root / "meta" / "info.json"
     if not info_path.exists():
         raise SBRError(
-            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as --root."
+            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as {flag}."
         )
     try:
         version = json.loads(info_path.read_text())["codebase_version"]
     except (json.JSONDecodeError, KeyError) as e:
-        raise SBRError(f"{info_path} is corrupt ({e}); re-download or re-record the dataset.") from e
+        raise SBRError(f"{info_path} is corrupt ({e}); re-download or restore the dataset.") from e
     if not str(version).startswith("v3"):
         raise SBRError(
             f"{root} is a LeRobotDataset {version}; lerobot-sbr reads format v3 only. Convert it with "
@@ -84,26 +84,53 @@ def _check_codebase_version(root: Path) -> None:
         )
 
 
-def load_lerobot_dataset(repo_id: str, root: str | Path | None = None, revision: str | None = None):
-    """Opens a LeRobotDataset (local with ``root``, the hub otherwise) with clear errors for bad input."""
+def find_corrupt_parquet(root: Path) -> tuple[Path, str] | None:
+    """The first parquet file under ``root`` whose footer or row groups cannot be read, with the reason."""
+    import pyarrow.parquet as pq
+
+    for path in sorted(root.rglob("*.parquet")):
+        try:
+            pq.read_table(path)
+        except Exception as e:  # pyarrow raises ArrowInvalid, OSError, ... for damaged files
+            return path, f"{type(e).__name__}: {e}"
+    return None
+
+
+def load_lerobot_dataset(
+    repo_id: str, root: str | Path | None = None, revision: str | None = None, flag: str = "--root"
+):
+    """Opens a LeRobotDataset (local with ``root``, the hub otherwise) with clear errors for bad input.
+
+    Args:
+        repo_id: Dataset repo id.
+        root: Local folder, or None for the hub / HF cache.
+        revision: Hub revision.
+        flag: The command-line flag that gave ``root``, for messages.
+    """
     from lerobot.datasets import LeRobotDataset
 
     if root is not None:
         root = Path(root)
         if not root.exists():
-            raise SBRError(f"Dataset folder {root} does not exist; check --root (or drop it to use the hub).")
-        _check_codebase_version(root)
+            raise SBRError(f"Dataset folder {root} does not exist; check {flag} (or drop it to use the hub).")
+        _check_codebase_version(root, flag)
     try:
         dataset = LeRobotDataset(repo_id, root=root, revision=revision)
     except SBRError:
         raise
     except Exception as e:  # LeRobot raises many kinds here: hub errors, version errors, parquet errors
+        corrupt = find_corrupt_parquet(root) if root is not None else None
+        if corrupt is not None:
+            raise SBRError(
+                f"Dataset file {corrupt[0]} is corrupt ({corrupt[1]}). Restore or re-download the dataset "
+                "(or re-record the affected episodes)."
+            ) from e
         where = f"folder {root}" if root else f"the hub repo {repo_id}"
         raise SBRError(
             f"Could not load the LeRobotDataset from {where}: {type(e).__name__}: {e}. "
-            "Check --repo-id/--root; offline, pass the local dataset folder with --root."
+            f"Check the repo id and {flag}; offline, pass the local dataset folder with {flag}."
         ) from e
-    _check_codebase_version(Path(dataset.root))
+    _check_codebase_version(Path(dataset.root), flag)
     return dataset
 
 

@@ -79,24 +79,41 @@ class RetrieveOutcome:
     imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
+def _overlaps(a: Path, b: Path) -> bool:
+    return a == b or a in b.parents or b in a.parents
+
+
 def resolve_output(opts: RetrieveOptions) -> tuple[str, Path]:
-    """The output repo id and folder: ``<repo-id>_sbr`` and ``<root>_sbr`` (or the LeRobot cache)."""
+    """The output repo id and folder: ``<repo-id>_sbr`` and ``<root>_sbr`` (or the LeRobot cache).
+
+    The output may not be, contain or lie inside the source or the expert dataset's folder: replacing it
+    (with ``--force``) would delete data that retrieval only reads.
+    """
     from lerobot.utils.constants import HF_LEROBOT_HOME
 
     repo_id = opts.output_repo_id or f"{opts.repo_id}_sbr"
+    input_root = (Path(opts.root) if opts.root else Path(HF_LEROBOT_HOME) / opts.repo_id).resolve()
     if opts.output_root:
-        root = Path(opts.output_root)
+        root = Path(opts.output_root).resolve()
     elif opts.root:
-        root = Path(opts.root).with_name(Path(opts.root).name + "_sbr")
+        root = input_root.with_name(input_root.name + "_sbr")
     else:
-        root = Path(HF_LEROBOT_HOME) / repo_id
-    input_root = Path(opts.root) if opts.root else Path(HF_LEROBOT_HOME) / opts.repo_id
-    if root.resolve() == input_root.resolve() or repo_id == opts.repo_id and not opts.output_root:
-        raise SBRError(
-            f"The output {root} would overwrite the input dataset; the source is never modified. "
-            "Choose another --output-root / --output-repo-id."
+        root = (Path(HF_LEROBOT_HOME) / repo_id).resolve()
+    protected = {"source dataset (--root)": input_root}
+    if opts.expert_repo_id:
+        expert_root = (
+            Path(opts.expert_root) if opts.expert_root else Path(HF_LEROBOT_HOME) / opts.expert_repo_id
         )
-    return repo_id, root.resolve()
+        protected["expert dataset (--expert-root)"] = expert_root.resolve()
+    for name, folder in protected.items():
+        if _overlaps(root, folder):
+            raise SBRError(
+                f"The output folder {root} would overwrite the input: it is, holds or lies inside the {name} "
+                f"at {folder}, which retrieval never modifies. Choose an --output-root outside it."
+            )
+    if repo_id == opts.repo_id:
+        raise SBRError(f"The output repo id equals the input's ({repo_id}); choose another --output-repo-id.")
+    return repo_id, root
 
 
 def validate_options(opts: RetrieveOptions) -> None:
@@ -140,7 +157,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     main_ds = load_lerobot_dataset(opts.repo_id, opts.root, opts.revision)
     main = read_source(main_ds)
     if opts.expert_repo_id:
-        expert_ds = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root)
+        expert_ds = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
         check_same_features(main_ds, expert_ds)
         expert = read_source(expert_ds)
         expert_eps = expert.episodes
@@ -265,9 +282,11 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     result = results[opts.deltas[0]]
     if result.num_retrieved == 0:
         raise SBRError(
-            f"δ={opts.deltas[0]} retrieves nothing (radius {result.radius:.4g} in latent units; no imperfect "
-            f"frame is that close to an expert state). Lower --delta, or compare values first with "
-            "`lerobot-sbr retrieve ... --dry-run --delta 0.9 0.95 0.98`."
+            f"δ={opts.deltas[0]} retrieves nothing: {int(result.expert_like.sum())} imperfect frame(s) are "
+            f"within the radius {result.radius:.4g} of the expert states, and none of them has a predecessor "
+            "that is not itself that close. Lower --delta, or compare values first with "
+            "`lerobot-sbr retrieve ... --dry-run --delta 0.9 0.95 0.98`; if every imperfect episode starts "
+            "expert-like, there is nothing before them to retrieve."
         )
     imperfect_episode = main.episode_index[imperfect_rows]
     imperfect_frame = main.frame_index[imperfect_rows]
@@ -451,8 +470,7 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
     lines.append(f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7}  retrieved per step")
     for delta, r in outcome.results.items():
         lines.append(
-            f"{delta:>7.4g} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d}  "
-            f"{r.counts}"
+            f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d}  {r.counts}"
         )
     if outcome.output_root is not None:
         out = outcome.report["output"]
