@@ -1,6 +1,8 @@
 """Import shim that LeRobot's plugin discovery loads (distribution names starting ``lerobot_policy_``).
 
-Importing it registers what lerobot-sbr adds to LeRobot's registries.
+Importing it registers what lerobot-sbr adds to LeRobot's registries: the ``baku_sbr`` policy type (only
+its configuration is imported here; LeRobot's factory imports the model when it builds one).
 """
 
 import lerobot_sbr  # noqa: F401
+from lerobot_sbr.policies.baku_sbr.configuration_baku_sbr import BakuSbrConfig  # noqa: F401

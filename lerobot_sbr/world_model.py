@@ -10,7 +10,7 @@ def _mlp(in_dim: int, hidden_dim: int, out_dim: int, num_layers: int) -> nn.Sequ
     layers: list[nn.Module] = []
     dim = in_dim
     for _ in range(num_layers):
-        layers += [nn.Linear(dim, hidden_dim), nn.LayerNorm(hidden_dim), nn.Mish()]
+        layers += [nn.Linear(dim, hidden_dim), nn.LayerNorm(hidden_dim), nn.ReLU()]
         dim = hidden_dim
     layers.append(nn.Linear(dim, out_dim))
     return nn.Sequential(*layers)
@@ -29,10 +29,10 @@ class ConvImageEncoder(nn.Module):
         super().__init__()
         # A 4x4 patchify layer first: on a CPU, full-resolution 3x3 convs cost several times more.
         patch = 4 if size >= 16 else 1
-        layers: list[nn.Module] = [nn.Conv2d(3, channels, patch, stride=patch), nn.Mish()]
+        layers: list[nn.Module] = [nn.Conv2d(3, channels, patch, stride=patch), nn.ReLU()]
         side = size // patch
         while side > 4:
-            layers += [nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.Mish()]
+            layers += [nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.ReLU()]
             side = (side + 1) // 2
         self.conv = nn.Sequential(*layers)
         self.head = nn.Sequential(
