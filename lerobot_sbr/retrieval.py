@@ -352,14 +352,27 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         timings["total"] = time.perf_counter() - t_start
         report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
         (stage / REPORT_NAME).write_text(json.dumps(report, indent=2))
+        # Everything `lerobot-sbr inspect` shows, so it recomputes nothing and loads no model. Rows are the
+        # source dataset's frames, then (with --expert-repo-id) the expert dataset's.
         np.savez_compressed(
             stage / ARRAYS_NAME,
             latents=latents.astype(np.float32),
+            source=np.concatenate(
+                [np.zeros(len(main.episode_index), np.int8)]
+                + ([] if expert is main else [np.ones(len(expert.episode_index), np.int8)])
+            ),
+            episode_index=np.concatenate(
+                [main.episode_index] + ([] if expert is main else [expert.episode_index])
+            ),
+            frame_index=np.concatenate([main.frame_index] + ([] if expert is main else [expert.frame_index])),
             is_expert=np.isin(np.arange(len(latents)), expert_slice),
             imperfect_rows=imperfect_slice,
             f_values=result.f_values,
             step=result.step,
             weight=result.weight,
+            expert_like=result.expert_like,
+            radius=np.float64(result.radius),
+            delta=np.float64(opts.deltas[0]),
         )
         _write_card(stage, dataset_out, report)
     if opts.push_to_hub:
