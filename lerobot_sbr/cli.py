@@ -45,6 +45,19 @@ def _add_retrieve_parser(sub) -> None:
     )
     se = p.add_argument_group("search")
     se.add_argument(
+        "--method",
+        choices=["sbr", "ilid"],
+        default="sbr",
+        help="sbr: backward state-based search (default); ilid: the ILID-style baseline (a state "
+        "discriminator; transitions whose state K steps ahead is expert-like).",
+    )
+    se.add_argument(
+        "--ilid-threshold",
+        type=float,
+        default=0.5,
+        help="--method ilid: discriminator probability above which a state is expert-like.",
+    )
+    se.add_argument(
         "--delta",
         type=float,
         nargs="+",
@@ -187,6 +200,8 @@ def _run_retrieve(args: argparse.Namespace) -> int:
         k=args.k,
         gamma=args.gamma,
         search=args.search,
+        method=args.method,
+        ilid_threshold=args.ilid_threshold,
         encoder=args.encoder,
         world_model=WorldModelConfig(
             latent_dim=args.latent_dim,

@@ -19,6 +19,7 @@ from lerobot_sbr.dataset_io import (
     select_expert_episodes,
 )
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.ilid import IlidConfig, ilid_select
 from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
 from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
 from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
@@ -48,6 +49,8 @@ class RetrieveOptions:
     k: int = 10
     gamma: float = 0.9
     search: str = "trace"
+    method: str = "sbr"
+    ilid_threshold: float = 0.5
     encoder: str = "world_model"
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
     image: ImageFeatureOptions = field(default_factory=ImageFeatureOptions)
@@ -120,6 +123,8 @@ def validate_options(opts: RetrieveOptions) -> None:
     """Checks every parameter before any data is read."""
     if not opts.deltas:
         raise SBRError("Give at least one --delta.")
+    if opts.method not in ("sbr", "ilid"):
+        raise SBRError(f"Unknown --method {opts.method!r}; choose sbr or ilid.")
     if len(opts.deltas) > 1 and not opts.dry_run:
         raise SBRError(
             f"Several --delta values ({opts.deltas}) are only allowed with --dry-run; pick one to write."
@@ -206,17 +211,44 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     standardizer = BlockStandardizer.fit(all_states, main.block_dims, [name for name, _ in main.blocks])
     states = standardizer.transform(all_states)
     actions = standardize_actions(all_actions)
-    latents, _, train_log = embed(
-        states, actions, all_episodes, opts.encoder, opts.world_model, opts.device, opts.progress, all_images
-    )
-    timings["embed"] = time.perf_counter() - t
-
     results: dict[float, SearchResult] = {}
-    for delta in opts.deltas:
-        config = SearchConfig(delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search, device=opts.device)
-        results[delta] = backward_search(
-            latents[expert_slice], latents[imperfect_slice], main.episode_index[imperfect_rows], config
+    if opts.method == "ilid":
+        if all_images is not None:
+            raise SBRError(
+                "--method ilid classifies state vectors; use --image-features r3m18/resnet18/none."
+            )
+        latents, train_log = states, None
+        timings["embed"] = time.perf_counter() - t
+        for delta in opts.deltas:  # δ plays no part in ILID; the threshold is --ilid-threshold
+            config = IlidConfig(
+                k=opts.k, gamma=opts.gamma, threshold=opts.ilid_threshold, seed=opts.world_model.seed
+            )
+            results[delta] = ilid_select(
+                states[expert_slice],
+                states[imperfect_slice],
+                main.episode_index[imperfect_rows],
+                config,
+                opts.progress,
+            )
+    else:
+        latents, _, train_log = embed(
+            states,
+            actions,
+            all_episodes,
+            opts.encoder,
+            opts.world_model,
+            opts.device,
+            opts.progress,
+            all_images,
         )
+        timings["embed"] = time.perf_counter() - t
+        for delta in opts.deltas:
+            config = SearchConfig(
+                delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search, device=opts.device
+            )
+            results[delta] = backward_search(
+                latents[expert_slice], latents[imperfect_slice], main.episode_index[imperfect_rows], config
+            )
     timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
 
     report = {
@@ -254,7 +286,9 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
             "k": opts.k,
             "gamma": opts.gamma,
             "search": opts.search,
-            "encoder": opts.encoder,
+            "method": opts.method,
+            "encoder": opts.encoder if opts.method == "sbr" else None,
+            "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
             "world_model": asdict(opts.world_model),
             "context_before": opts.context_before,
             "context_after": opts.context_after,
@@ -280,6 +314,11 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         )
 
     result = results[opts.deltas[0]]
+    if result.num_retrieved == 0 and opts.method == "ilid":
+        raise SBRError(
+            f"--method ilid selects nothing: {int(result.expert_like.sum())} imperfect frame(s) score above "
+            f"--ilid-threshold {opts.ilid_threshold} (highest score {result.d_max:.3g}). Lower the threshold."
+        )
     if result.num_retrieved == 0:
         raise SBRError(
             f"δ={opts.deltas[0]} retrieves nothing: {int(result.expert_like.sum())} imperfect frame(s) are "
