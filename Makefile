@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 DATA := data/generated
 export HF_HUB_OFFLINE ?= 1
 export SVT_LOG ?= 1
+export MUJOCO_GL ?= egl
 
 .PHONY: venv demo test lint bench clean-data sysdeps
 
@@ -18,16 +19,19 @@ $(VENV)/.installed: pyproject.toml
 	@test -n "$(PYTHON312)" || { echo "Python 3.12 not found (install it, e.g. pyenv install 3.12)"; exit 1; }
 	$(PYTHON312) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,sim]'
 	touch $@
 
 venv: $(VENV)/.installed
 
-# torchcodec needs FFmpeg's shared libraries; without them LeRobot falls back to PyAV (slower, noisier).
+# torchcodec needs FFmpeg's shared libraries (without them LeRobot falls back to PyAV); MuJoCo renders
+# headless through Mesa's EGL.
+SYSPKGS := $(shell ldconfig -p 2>/dev/null | grep -q libavutil || echo ffmpeg) \
+	$(shell ldconfig -p 2>/dev/null | grep -q libEGL_mesa || echo libegl1 libegl-mesa0 libgl1-mesa-dri)
 sysdeps:
-	@if ! ldconfig -p 2>/dev/null | grep -q libavutil && command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
-		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null) \
-		|| echo "ffmpeg not installed; LeRobot will decode videos with PyAV"; fi
+	@if [ -n "$(strip $(SYSPKGS))" ] && command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSPKGS) >/dev/null) \
+		|| echo "could not install $(SYSPKGS); video decoding falls back to PyAV, MuJoCo rendering may fail"; fi
 
 $(DATA)/toy_reach/meta/info.json: | venv
 	$(VENV)/bin/lerobot-sbr make-dataset toy-reach --out $(DATA)/toy_reach --image-size 48 --force

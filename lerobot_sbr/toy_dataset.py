@@ -8,7 +8,6 @@ wrong goals and failed grasps. Every episode starts from the same distribution o
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -211,17 +210,3 @@ def write_toy_reach_dataset(
         }
         (stage / LABELS_FILE).write_text(json.dumps(labels, indent=2))
     return out
-
-
-def ensure_toy_dataset(out: str | Path, config: ToyReachConfig | None = None) -> Path:
-    """Returns ``out``, generating the dataset there first if it is missing or from another config."""
-    out = Path(out)
-    config = config or ToyReachConfig()
-    labels = out / LABELS_FILE
-    if labels.exists() and json.loads(labels.read_text()).get("config") == json.loads(
-        json.dumps(asdict(config))
-    ):
-        return out
-    if out.exists():
-        shutil.rmtree(out)
-    return write_toy_reach_dataset(out, config)

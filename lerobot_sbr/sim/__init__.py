@@ -1,0 +1,12 @@
+"""Simulated benchmarks for lerobot-sbr (optional extra ``.[sim]``: metaworld 3.1.1, mujoco 3.3.0).
+
+- :mod:`lerobot_sbr.sim.metaworld_sim`: MetaWorld tasks with seeded, deterministic resets, the scripted
+  experts and a fast off-screen renderer (no shadows, reflections or MSAA).
+- :mod:`lerobot_sbr.sim.metaworld_data`: the mixed-quality dataset generator behind
+  ``lerobot-sbr make-dataset metaworld``.
+- :mod:`lerobot_sbr.sim.metaworld_env`: the ``sbr_metaworld`` env type of ``lerobot-eval``, with the
+  observation layout of the generated datasets.
+
+Importing this package (or :mod:`lerobot_sbr.sim.metaworld_env`) does not import MetaWorld or MuJoCo;
+they are imported when an environment is first built.
+"""
