@@ -1,4 +1,4 @@
-"""The `lerobot-sbr` command line: `retrieve`, `make-dataset`."""
+"""The `lerobot-sbr` command line: `retrieve`, `make-dataset`, `inspect`."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from pathlib import Path
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.image_features import IMAGE_FEATURES, ImageFeatureOptions
+from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
 from lerobot_sbr.search import SEARCH_MODES
 from lerobot_sbr.world_model_training import ENCODER_MODES, WorldModelConfig
 
@@ -289,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_retrieve_parser(sub)
     _add_make_dataset_parser(sub)
+    add_inspect_parser(sub)
     return parser
 
 
@@ -304,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     for noisy in ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec"):
         logging.getLogger(noisy).setLevel(logging.WARNING if not args.verbose else logging.DEBUG)
-    commands = {"retrieve": _run_retrieve, "make-dataset": _run_make_dataset}
+    commands = {"retrieve": _run_retrieve, "make-dataset": _run_make_dataset, "inspect": inspect_command}
     try:
         if getattr(args, "config", None):
             _apply_config(args, parser, list(sys.argv[1:] if argv is None else argv))

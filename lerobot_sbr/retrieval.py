@@ -21,6 +21,7 @@ from lerobot_sbr.dataset_io import (
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.ilid import IlidConfig, ilid_select
 from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
+from lerobot_sbr.inspection.figures import write_report_figures
 from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
 from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
 from lerobot_sbr.segments import EXPERT_STEP, Segment, group_segments, segment_frame_labels
@@ -393,8 +394,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
         (stage / REPORT_NAME).write_text(json.dumps(report, indent=2))
         # Everything `lerobot-sbr inspect` shows, so it recomputes nothing and loads no model. Rows are the
         # source dataset's frames, then (with --expert-repo-id) the expert dataset's.
-        np.savez_compressed(
-            stage / ARRAYS_NAME,
+        arrays = dict(
             latents=latents.astype(np.float32),
             source=np.concatenate(
                 [np.zeros(len(main.episode_index), np.int8)]
@@ -413,6 +413,8 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
             radius=np.float64(result.radius),
             delta=np.float64(opts.deltas[0]),
         )
+        np.savez_compressed(stage / ARRAYS_NAME, **arrays)
+        write_report_figures(stage, report, arrays)
         _write_card(stage, dataset_out, report)
     if opts.push_to_hub:
         _push(output_repo_id, output_root, report)

@@ -1,0 +1,84 @@
+"""The `lerobot-sbr inspect` subcommand: its arguments and its handler (Rerun is imported when it runs)."""
+
+from __future__ import annotations
+
+import argparse
+
+from lerobot_sbr.inspection.latent_map import LATENT_MAPS, TSNE_MAX_POINTS
+
+
+def add_inspect_parser(sub) -> argparse.ArgumentParser:
+    """Adds ``inspect`` to the `lerobot-sbr` subparsers ``sub``; returns its parser."""
+    p = sub.add_parser(
+        "inspect",
+        help="Show what `retrieve` kept and why, in Rerun (file, local viewer or web viewer).",
+        description="Log a retrieval output to Rerun: per source episode, on its own timelines "
+        "(<episode>/frame and <episode>/time), every camera frame (JPEG), proprio and action, F per "
+        "retrieval step with the δ line, each frame's step and weight, the retrieved segments as labelled "
+        "ranges, and a 2-D map of the latents of every frame with the current frame highlighted. Reads "
+        "sbr_report.json, sbr_frames.npz and the source dataset; recomputes nothing, loads no model.",
+    )
+    p.add_argument(
+        "dataset",
+        metavar="DATASET_ROOT_OR_REPO",
+        help="The retrieval output: the folder `retrieve` wrote, or its repo id (with --root, or in the "
+        "LeRobot cache).",
+    )
+    p.add_argument("--root", help="Folder of DATASET_ROOT_OR_REPO when it is a repo id.")
+    p.add_argument(
+        "--episodes",
+        help="Source episodes to log, e.g. '0-5,9' (default: all); 'e0-2' names episodes of a separate "
+        "expert dataset (--expert-repo-id). The latent map always shows every frame.",
+    )
+    sink = p.add_mutually_exclusive_group()
+    sink.add_argument(
+        "--save", metavar="FILE.rrd", help="Write the recording to a file (open: rerun FILE.rrd)."
+    )
+    sink.add_argument("--spawn", action="store_true", help="Stream to a local Rerun viewer (the default).")
+    sink.add_argument(
+        "--serve", action="store_true", help="Serve a web viewer (for a remote machine); Ctrl-C stops it."
+    )
+    p.add_argument("--port", type=int, default=9090, help="--serve: web viewer port. Default 9090.")
+    p.add_argument(
+        "--grpc-port",
+        type=int,
+        default=9876,
+        help="--serve: port of the data server the web viewer reads from; --spawn: the viewer's port. "
+        "Default 9876.",
+    )
+    p.add_argument(
+        "--latent-map",
+        choices=LATENT_MAPS,
+        default="pca",
+        help="2-D map of the latents: pca (default) or tsne (numpy; exact t-SNE of up to "
+        f"{TSNE_MAX_POINTS} sampled frames, the others placed by their nearest sampled neighbours).",
+    )
+    p.add_argument("--source-root", help="The source dataset's folder, if it moved since the retrieval.")
+    p.add_argument("--expert-root", help="The separate expert dataset's folder, if it moved.")
+    p.add_argument("--jpeg-quality", type=int, default=85, help="JPEG quality of the camera frames (1-100).")
+    return p
+
+
+def inspect_command(args: argparse.Namespace) -> int:
+    """Runs `lerobot-sbr inspect` (raises ``SBRError`` for bad input; the CLI turns it into exit code 2)."""
+    from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
+
+    result = run_inspect(
+        InspectOptions(
+            target=args.dataset,
+            root=args.root,
+            episodes=args.episodes,
+            save=args.save,
+            spawn=args.spawn or not (args.save or args.serve),
+            serve=args.serve,
+            port=args.port,
+            grpc_port=args.grpc_port,
+            latent_map=args.latent_map,
+            source_root=args.source_root,
+            expert_root=args.expert_root,
+            jpeg_quality=args.jpeg_quality,
+        )
+    )
+    print("\n".join(result.lines()), flush=True)
+    result.wait()
+    return 0

@@ -1,0 +1,456 @@
+"""Reading a `lerobot-sbr retrieve` output back: its report, its per-frame arrays and its source datasets.
+
+Nothing is recomputed: the per-frame labels (expert / retrieved at step k / reached / rejected) come from the
+arrays `retrieve` stored in ``sbr_frames.npz``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_sbr.errors import SBRError
+
+logger = logging.getLogger(__name__)
+
+REPORT_NAME = "sbr_report.json"  # lerobot_sbr.retrieval.REPORT_NAME (not imported: it pulls in torch)
+ARRAYS_NAME = "sbr_frames.npz"  # lerobot_sbr.retrieval.ARRAYS_NAME
+REQUIRED_ARRAYS = (
+    "latents",
+    "source",
+    "episode_index",
+    "frame_index",
+    "is_expert",
+    "imperfect_rows",
+    "f_values",
+    "step",
+    "weight",
+    "expert_like",
+    "delta",
+)
+REQUIRED_REPORT_KEYS = ("source", "parameters", "segments", "expert_episodes", "imperfect_episodes")
+
+MAIN_SOURCE = 0
+EXPERT_SOURCE = 1
+
+# Frame classes (also Rerun class ids): expert, retrieved at step k (RETRIEVED + k), reached (F > δ at the
+# last step run, not retrieved), rejected (neither), and context (written inside a segment, not retrieved;
+# only the segment lanes use it, the latent map shows those frames as reached or rejected).
+REJECTED = 0
+REACHED = 1
+CONTEXT = 2
+EXPERT = 3
+RETRIEVED = 10
+
+EXPERT_COLOR = (44, 160, 44)
+REACHED_COLOR = (120, 180, 240)
+REJECTED_COLOR = (150, 150, 150)
+CONTEXT_COLOR = (95, 95, 95)
+THRESHOLD_COLOR = (214, 39, 40)
+CURRENT_COLOR = (255, 255, 255)
+# matplotlib's "plasma" between 0.1 and 0.95 (purple to yellow): retrieval step 0 .. K-1.
+_STEP_ANCHORS = np.array(
+    [
+        (65, 4, 157),
+        (106, 0, 168),
+        (143, 13, 164),
+        (177, 42, 144),
+        (204, 71, 120),
+        (225, 100, 98),
+        (242, 132, 75),
+        (252, 166, 54),
+        (248, 205, 37),
+    ],
+    dtype=np.float64,
+)
+
+
+def step_color(step: int, num_steps: int) -> tuple[int, int, int]:
+    """The colour of retrieval step ``step`` of ``num_steps`` (purple for step 0 to yellow for the last)."""
+    t = 0.0 if num_steps <= 1 else min(max(step / (num_steps - 1), 0.0), 1.0)
+    pos = t * (len(_STEP_ANCHORS) - 1)
+    i = min(int(pos), len(_STEP_ANCHORS) - 2)
+    frac = pos - i
+    rgb = _STEP_ANCHORS[i] * (1 - frac) + _STEP_ANCHORS[i + 1] * frac
+    return tuple(int(round(c)) for c in rgb)
+
+
+def class_color(class_id: int, num_steps: int) -> tuple[int, int, int]:
+    """The colour of a frame class (see the module constants)."""
+    if class_id >= RETRIEVED:
+        return step_color(class_id - RETRIEVED, num_steps)
+    return {
+        EXPERT: EXPERT_COLOR,
+        REACHED: REACHED_COLOR,
+        REJECTED: REJECTED_COLOR,
+        CONTEXT: CONTEXT_COLOR,
+    }[class_id]
+
+
+def class_label(class_id: int) -> str:
+    """A short name of a frame class."""
+    if class_id >= RETRIEVED:
+        return f"retrieved at step {class_id - RETRIEVED}"
+    return {EXPERT: "expert", REACHED: "reached", REJECTED: "rejected", CONTEXT: "context"}[class_id]
+
+
+@dataclass
+class FrameTable:
+    """Per-frame labels of every row of ``sbr_frames.npz`` (source frames, then any expert-dataset frames).
+
+    Attributes:
+        source: 0 for the source dataset, 1 for a separate expert dataset; shape (N,).
+        episode: Episode index in that dataset; shape (N,).
+        frame: Frame index within the episode; shape (N,).
+        is_expert: Expert frame; shape (N,).
+        step: Retrieval step, -1 where not retrieved (and for expert frames); shape (N,).
+        weight: 1 for expert frames, γ^k for frames retrieved at step k, 0 otherwise; shape (N,).
+        criterion: The criterion per step run (F for SBR), NaN for expert frames; shape (steps_run, N).
+        expert_like: Criterion above the threshold at step 0; shape (N,).
+        category: Frame class (``EXPERT``, ``RETRIEVED + k``, ``REACHED``, ``REJECTED``); shape (N,).
+        threshold: δ for SBR (the ILID baseline: its probability threshold).
+        num_steps: Steps that retrieved frames (the last retrieving step + 1); step colours span them.
+    """
+
+    source: np.ndarray
+    episode: np.ndarray
+    frame: np.ndarray
+    is_expert: np.ndarray
+    step: np.ndarray
+    weight: np.ndarray
+    criterion: np.ndarray
+    expert_like: np.ndarray
+    category: np.ndarray
+    threshold: float
+    num_steps: int
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    @cached_property
+    def _rows_by_episode(self) -> dict[tuple[int, int], np.ndarray]:
+        order = np.lexsort((self.frame, self.episode, self.source))
+        keys = np.stack([self.source[order], self.episode[order]], axis=1)
+        cuts = np.flatnonzero(np.any(keys[1:] != keys[:-1], axis=1)) + 1
+        return {
+            (int(keys[group[0], 0]), int(keys[group[0], 1])): order[group]
+            for group in np.split(np.arange(len(order)), cuts)
+            if len(group)
+        }
+
+    def episode_rows(self, source: int, episode: int) -> np.ndarray:
+        """Rows of one episode, in frame order (empty if it is not there)."""
+        return self._rows_by_episode.get((int(source), int(episode)), np.zeros(0, dtype=np.int64))
+
+    def episodes(self) -> list[tuple[int, int]]:
+        """Every ``(source, episode)`` present, the source dataset's first."""
+        return sorted(self._rows_by_episode)
+
+
+def frame_table(arrays: Mapping[str, np.ndarray], report: Mapping) -> FrameTable:
+    """Labels every frame from the arrays `retrieve` stores (no recomputation).
+
+    A frame is *reached* when its criterion exceeds the threshold at the last step run and it was not
+    retrieved (it is expert-like, or within the radius of the frames retrieved before the last step).
+
+    Args:
+        arrays: The contents of ``sbr_frames.npz`` (a dict or the loaded ``NpzFile``).
+        report: The contents of ``sbr_report.json``.
+    """
+    n = len(arrays["latents"])
+    imperfect = np.asarray(arrays["imperfect_rows"], dtype=np.int64)
+    f_values = np.asarray(arrays["f_values"], dtype=np.float64)
+    if f_values.ndim != 2 or f_values.shape[1] != len(imperfect) or len(arrays["step"]) != len(imperfect):
+        raise SBRError(
+            f"{ARRAYS_NAME} is inconsistent: f_values has shape {f_values.shape} and step "
+            f"{np.shape(arrays['step'])} for {len(imperfect)} imperfect frames. Re-run "
+            "`lerobot-sbr retrieve`."
+        )
+    is_expert = np.asarray(arrays["is_expert"], dtype=bool)
+    step = np.full(n, -1, dtype=np.int64)
+    step[imperfect] = np.asarray(arrays["step"], dtype=np.int64)
+    weight = is_expert.astype(np.float32)
+    weight[imperfect] = np.asarray(arrays["weight"], dtype=np.float32)
+    criterion = np.full((len(f_values), n), np.nan)
+    criterion[:, imperfect] = f_values
+    expert_like = np.zeros(n, dtype=bool)
+    expert_like[imperfect] = np.asarray(arrays["expert_like"], dtype=bool)
+    threshold = criterion_threshold(report, arrays)
+    category = np.full(n, REJECTED, dtype=np.int64)
+    if len(f_values):
+        reached = np.zeros(n, dtype=bool)
+        reached[imperfect] = f_values[-1] > threshold
+        category[reached | expert_like] = REACHED
+    category[step >= 0] = RETRIEVED + step[step >= 0]
+    category[is_expert] = EXPERT
+    unlabelled = ~is_expert
+    unlabelled[imperfect] = False
+    if unlabelled.any():
+        logger.warning("%d frame(s) are neither expert nor imperfect; shown as rejected.", unlabelled.sum())
+    return FrameTable(
+        source=np.asarray(arrays["source"], dtype=np.int64),
+        episode=np.asarray(arrays["episode_index"], dtype=np.int64),
+        frame=np.asarray(arrays["frame_index"], dtype=np.int64),
+        is_expert=is_expert,
+        step=step,
+        weight=weight,
+        criterion=criterion,
+        expert_like=expert_like,
+        category=category,
+        threshold=threshold,
+        num_steps=int(step.max()) + 1 if (step >= 0).any() else 1,
+    )
+
+
+def method_of(report: Mapping) -> str:
+    """``sbr`` (the backward search) or ``ilid`` (the discriminator baseline)."""
+    return str(report.get("parameters", {}).get("method") or "sbr")
+
+
+def criterion_threshold(report: Mapping, arrays: Mapping[str, np.ndarray]) -> float:
+    """The threshold the criterion is compared with: δ, or the ILID baseline's probability threshold."""
+    if method_of(report) == "ilid":
+        return float(report["parameters"].get("ilid_threshold", 0.5))
+    return float(np.asarray(arrays["delta"]))
+
+
+def criterion_names(report: Mapping) -> tuple[str, str]:
+    """Short and long names of the per-frame criterion and its threshold symbol, for plots."""
+    if method_of(report) == "ilid":
+        return "p(expert)", "threshold"
+    return "F", "δ"
+
+
+def latent_name(report: Mapping) -> str:
+    """What the stored latents are."""
+    if method_of(report) == "ilid":
+        return "standardised states"
+    encoder = report.get("parameters", {}).get("encoder", "world_model")
+    return {"world_model": "world-model latents", "autoencoder": "autoencoder latents"}.get(
+        encoder, "standardised states"
+    )
+
+
+def segments_of(report: Mapping, episode: int) -> list[dict]:
+    """The report's segments of one source episode, by start frame."""
+    return sorted(
+        (s for s in report.get("segments", []) if int(s["source_episode"]) == episode),
+        key=lambda s: int(s["start"]),
+    )
+
+
+def expert_output_episode(report: Mapping, source: int, episode: int) -> int | None:
+    """The output episode holding an expert episode, when the report says."""
+    name = "main" if source == MAIN_SOURCE else "expert"
+    for e in report.get("expert_output_episodes", []):
+        if e.get("source") == name and int(e["source_episode"]) == episode:
+            return int(e["output_episode"])
+    return None
+
+
+@dataclass
+class RetrievalOutput:
+    """A retrieval output folder read back.
+
+    Attributes:
+        root: The output dataset's folder.
+        report: ``sbr_report.json``.
+        arrays: ``sbr_frames.npz``, loaded into memory.
+    """
+
+    root: Path
+    report: dict
+    arrays: dict[str, np.ndarray] = field(repr=False)
+
+    @cached_property
+    def table(self) -> FrameTable:
+        """Per-frame labels (computed on first use)."""
+        return frame_table(self.arrays, self.report)
+
+
+def resolve_output_root(target: str, root: str | None = None) -> Path:
+    """The folder of a retrieval output given as a folder, or as a repo id (with ``--root``, or cached).
+
+    Args:
+        target: A local folder, or the output's repo id.
+        root: The folder of ``target`` when it is a repo id (like ``--root`` of the other commands).
+    """
+    if root is not None:
+        path = Path(root).expanduser()
+        if not path.exists():
+            raise SBRError(f"--root {path} does not exist; pass the folder `lerobot-sbr retrieve` wrote.")
+        return path
+    path = Path(target).expanduser()
+    if path.exists():
+        return path
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    cached = Path(HF_LEROBOT_HOME) / target
+    if cached.exists():
+        return cached
+    raise SBRError(
+        f"{target} is neither a folder nor a dataset in the LeRobot cache ({cached}). Pass the folder "
+        "`lerobot-sbr retrieve` wrote (it prints it at the end), or the repo id with --root FOLDER."
+    )
+
+
+def load_retrieval_output(root: str | Path) -> RetrievalOutput:
+    """Reads ``sbr_report.json`` and ``sbr_frames.npz`` of a retrieval output, with clear errors.
+
+    Raises:
+        SBRError: The folder is not a retrieval output, or its files are damaged or from an older version.
+    """
+    root = Path(root)
+    report_path, arrays_path = root / REPORT_NAME, root / ARRAYS_NAME
+    if not root.is_dir():
+        raise SBRError(f"{root} is not a folder; pass the folder `lerobot-sbr retrieve` wrote.")
+    if not report_path.exists():
+        what = (
+            "a LeRobotDataset, but not one `lerobot-sbr retrieve` wrote"
+            if (root / "meta" / "info.json").exists()
+            else "not a LeRobotDataset"
+        )
+        raise SBRError(
+            f"{root} is {what}: it has no {REPORT_NAME}. `lerobot-sbr inspect` shows a retrieval output: run "
+            "`lerobot-sbr retrieve` on the dataset and pass the folder it writes (default <root>_sbr)."
+        )
+    try:
+        report = json.loads(report_path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SBRError(f"{report_path} cannot be read ({e}); re-run `lerobot-sbr retrieve`.") from e
+    missing = [k for k in REQUIRED_REPORT_KEYS if k not in report]
+    if missing:
+        raise SBRError(
+            f"{report_path} lacks {missing}: it is not a (complete) retrieval report. Re-run "
+            "`lerobot-sbr retrieve`."
+        )
+    if not arrays_path.exists():
+        raise SBRError(
+            f"{root} has a {REPORT_NAME} but no {ARRAYS_NAME} (the latents and F values inspect shows); "
+            "it was written by an older lerobot-sbr. Re-run `lerobot-sbr retrieve` with --force."
+        )
+    try:
+        with np.load(arrays_path) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise SBRError(f"{arrays_path} is damaged ({e}); re-run `lerobot-sbr retrieve` with --force.") from e
+    missing = [k for k in REQUIRED_ARRAYS if k not in arrays]
+    if missing:
+        raise SBRError(
+            f"{arrays_path} lacks {missing}: it was written by an older lerobot-sbr. Re-run "
+            "`lerobot-sbr retrieve` with --force."
+        )
+    n = len(arrays["latents"])
+    for key in ("source", "episode_index", "frame_index", "is_expert"):
+        if len(arrays[key]) != n:
+            raise SBRError(f"{arrays_path} is inconsistent ({key} has {len(arrays[key])} rows, latents {n}).")
+    return RetrievalOutput(root, report, arrays)
+
+
+def load_source_datasets(
+    output: RetrievalOutput, source_root: str | None = None, expert_root: str | None = None
+) -> dict[int, object]:
+    """Opens the datasets the retrieval read (the source, and a separate expert dataset if any).
+
+    Each is checked against the stored arrays (same episodes and frames), so frames, states and actions
+    line up with the labels.
+
+    Args:
+        output: The retrieval output.
+        source_root: Where the source dataset is now, if it moved (default: the report's path).
+        expert_root: Where a separate expert dataset is now, if it moved.
+
+    Returns:
+        ``SourceData`` (see ``lerobot_sbr.dataset_io``) by source id (0 main, 1 expert dataset).
+    """
+    from lerobot_sbr.dataset_io import load_lerobot_dataset, read_source
+
+    entries = [(MAIN_SOURCE, output.report["source"], source_root, "--source-root")]
+    if output.report.get("expert_source"):
+        entries.append((EXPERT_SOURCE, output.report["expert_source"], expert_root, "--expert-root"))
+    sources: dict[int, object] = {}
+    for source_id, entry, override, flag in entries:
+        repo_id = entry.get("repo_id")
+        root = Path(override) if override else Path(entry["root"]) if entry.get("root") else None
+        what = "source dataset" if source_id == MAIN_SOURCE else "expert dataset"
+        if root is None or not root.exists():
+            raise SBRError(
+                f"The {what} of this retrieval ({repo_id}, at {root}) is missing: {root} does not exist. "
+                f"inspect reads camera frames, states and actions from it. Restore it there, or pass its "
+                f"new location with {flag} FOLDER."
+            )
+        try:
+            dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"), flag=flag)
+        except SBRError as e:
+            raise SBRError(f"The {what} of this retrieval cannot be opened: {e}") from e
+        data = read_source(dataset)
+        rows = np.asarray(output.arrays["source"]) == source_id
+        episode = np.asarray(output.arrays["episode_index"])[rows]
+        frame = np.asarray(output.arrays["frame_index"])[rows]
+        if (
+            len(episode) != len(data.episode_index)
+            or not np.array_equal(episode, data.episode_index)
+            or not np.array_equal(frame, data.frame_index)
+        ):
+            raise SBRError(
+                f"The {what} at {root} no longer matches this retrieval: it has {len(data.episode_index)} "
+                f"frames in {len(data.episodes)} episodes, the retrieval read {len(episode)} frames in "
+                f"{len(np.unique(episode))}. Pass the dataset it was run on with {flag}, or re-run "
+                "`lerobot-sbr retrieve`."
+            )
+        sources[source_id] = data
+    return sources
+
+
+def parse_episode_selection(text: str | None, table: FrameTable) -> list[tuple[int, int]]:
+    """Parses ``--episodes`` (``"0-5,9"``; ``"e0-2"`` for episodes of a separate expert dataset).
+
+    Args:
+        text: The list, or None for every episode.
+        table: The frame table (what episodes exist).
+
+    Returns:
+        ``(source, episode)`` pairs, source dataset first, sorted.
+    """
+    available = table.episodes()
+    if text is None:
+        return available
+    chosen: set[tuple[int, int]] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        source = EXPERT_SOURCE if part[0] in "eE" else MAIN_SOURCE
+        body = part[1:] if source == EXPERT_SOURCE else part
+        try:
+            if "-" in body:
+                lo, hi = (int(x) for x in body.split("-", 1))
+                if hi < lo:
+                    raise ValueError(part)
+                chosen.update((source, e) for e in range(lo, hi + 1))
+            else:
+                chosen.add((source, int(body)))
+        except ValueError as e:
+            raise SBRError(
+                f"Cannot read --episodes {text!r} at {part!r}; write it like '0-5,9' (source episodes; "
+                "'e0-2' for episodes of a separate expert dataset)."
+            ) from e
+    if not chosen:
+        raise SBRError(f"--episodes {text!r} is empty; write it like '0-5,9'.")
+    unknown = sorted(chosen - set(available))
+    if unknown:
+        main = [e for s, e in available if s == MAIN_SOURCE]
+        expert = [e for s, e in available if s == EXPERT_SOURCE]
+        has = f"episodes {min(main)}-{max(main)}" if main else "no episodes"
+        if expert:
+            has += f" (and expert-dataset episodes e{min(expert)}-e{max(expert)})"
+        names = [f"{'e' if s == EXPERT_SOURCE else ''}{e}" for s, e in unknown[:10]]
+        raise SBRError(f"--episodes names {names}, which this retrieval does not have; it has {has}.")
+    return sorted(chosen)

@@ -1,0 +1,715 @@
+"""`lerobot-sbr inspect`: a Rerun recording of what a retrieval kept and why.
+
+Every source episode gets its own pair of timelines, ``<episode>/frame`` (frame index) and ``<episode>/time``
+(the dataset's timestamps); switching timeline in the viewer switches episode, and every view follows. The
+entities, shared by all episodes:
+
+- ``camera/<name>``: each camera frame, JPEG-compressed (``EncodedImage``).
+- ``robot/state``, ``robot/environment_state``, ``robot/action``: time series, one line per dimension.
+- ``sbr/similarity/step_<k>``: F of each frame at retrieval step k (imperfect episodes), and
+  ``sbr/similarity/threshold`` the δ line.
+- ``sbr/weight`` (every frame) and ``sbr/step`` (retrieved frames only): the frame's weight and step.
+- ``sbr/lanes/frames``: each frame's class as a coloured lane (expert, retrieved at step k, context,
+  reached, rejected); ``sbr/lanes/segments``: the retrieved segments as labelled ranges, coloured by the
+  first retrieval step inside them (a state-timeline view).
+- ``latent_map/{expert,retrieved,reached,rejected}``: every frame's latent as a 2-D point (static, all
+  episodes), ``latent_map/current`` the current frame, ``latent_map/episode`` the current episode's path.
+- ``episode/info`` (per episode) and ``report`` (static): text.
+
+Nothing is recomputed and no model is loaded: labels come from ``sbr_frames.npz``, frames, states and
+actions from the source dataset the report names.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import sys
+import time
+import urllib.parse
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_sbr.errors import SBRError
+from lerobot_sbr.inspection.latent_map import LATENT_MAPS, LatentMap, latent_map
+from lerobot_sbr.inspection.output import (
+    CONTEXT,
+    CURRENT_COLOR,
+    EXPERT,
+    EXPERT_SOURCE,
+    MAIN_SOURCE,
+    REACHED,
+    REJECTED,
+    RETRIEVED,
+    THRESHOLD_COLOR,
+    FrameTable,
+    RetrievalOutput,
+    class_color,
+    class_label,
+    criterion_names,
+    expert_output_episode,
+    latent_name,
+    load_retrieval_output,
+    load_source_datasets,
+    parse_episode_selection,
+    resolve_output_root,
+    segments_of,
+    step_color,
+)
+
+logger = logging.getLogger(__name__)
+
+APPLICATION_ID = "lerobot_sbr_inspect"
+JPEG = "image/jpeg"
+LATENT_GROUPS = {"expert": [EXPERT], "retrieved": None, "reached": [REACHED], "rejected": [REJECTED]}
+
+
+@dataclass
+class InspectOptions:
+    """What `lerobot-sbr inspect` takes (see ``lerobot-sbr inspect --help``).
+
+    Attributes:
+        target: The retrieval output: its folder, or its repo id (with ``root``, or in the LeRobot cache).
+        root: The output's folder when ``target`` is a repo id.
+        episodes: Source episodes to log, e.g. ``"0-5,9"`` (``"e0-2"``: episodes of a separate expert
+            dataset); None for all.
+        save: Write the recording to this ``.rrd`` file.
+        spawn: Stream to a local Rerun viewer (started if needed); the default when no sink is chosen.
+        serve: Serve a web viewer on ``port`` (and the data over gRPC on ``grpc_port``).
+        port: Web viewer port.
+        grpc_port: gRPC port of ``serve`` (the port a native viewer connects to).
+        latent_map: ``pca`` or ``tsne``.
+        source_root: The source dataset's folder, when it moved since the retrieval.
+        expert_root: A separate expert dataset's folder, when it moved.
+        jpeg_quality: JPEG quality of the logged camera frames (1-100).
+        serve_memory_limit: How much the gRPC server buffers for viewers that connect late.
+    """
+
+    target: str
+    root: str | None = None
+    episodes: str | None = None
+    save: str | None = None
+    spawn: bool = False
+    serve: bool = False
+    port: int = 9090
+    grpc_port: int = 9876
+    latent_map: str = "pca"
+    source_root: str | None = None
+    expert_root: str | None = None
+    jpeg_quality: int = 85
+    serve_memory_limit: str = "50%"
+
+    def validate(self) -> None:
+        """Raises :class:`SBRError` for contradictory or out-of-range options."""
+        if sum(bool(x) for x in (self.save, self.spawn, self.serve)) > 1:
+            raise SBRError("Choose one of --save FILE.rrd, --spawn and --serve.")
+        if self.latent_map not in LATENT_MAPS:
+            raise SBRError(f"--latent-map must be one of {', '.join(LATENT_MAPS)}, got {self.latent_map!r}.")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise SBRError(f"--jpeg-quality must be in 1-100, got {self.jpeg_quality}.")
+        for name, port in (("--port", self.port), ("--grpc-port", self.grpc_port)):
+            if not 1 <= port <= 65535:
+                raise SBRError(f"{name} must be a TCP port (1-65535), got {port}.")
+        if self.serve and self.port == self.grpc_port:
+            raise SBRError(f"--port and --grpc-port must differ (both are {self.port}).")
+        if self.save and Path(self.save).suffix != ".rrd":
+            raise SBRError(f"--save takes a .rrd file name, got {self.save}.")
+
+
+@dataclass
+class EpisodeView:
+    """One logged episode: where its frames are and what its timelines are called."""
+
+    source: int
+    episode: int
+    rows: np.ndarray  # rows of sbr_frames.npz, in frame order
+    dataset_rows: slice  # rows of the source dataset
+    is_expert: bool
+    timeline: str
+
+    @property
+    def frame_timeline(self) -> str:
+        """The frame-index timeline."""
+        return f"{self.timeline}/frame"
+
+    @property
+    def time_timeline(self) -> str:
+        """The time timeline (seconds from the dataset's timestamps)."""
+        return f"{self.timeline}/time"
+
+    @property
+    def label(self) -> str:
+        """How the text calls it."""
+        return f"{'expert-dataset ' if self.source == EXPERT_SOURCE else ''}episode {self.episode}"
+
+
+@dataclass
+class InspectResult:
+    """What `inspect` logged, and (for ``--serve``) the running servers."""
+
+    output_root: Path
+    episodes: list[EpisodeView]
+    frames: int
+    images: int
+    sink: str
+    seconds: float
+    url: str | None = None
+    recording: object = field(default=None, repr=False)
+
+    def lines(self) -> list[str]:
+        """A human-readable summary."""
+        lines = [
+            f"Logged {len(self.episodes)} episode(s), {self.frames} frames and {self.images} camera images "
+            f"of the retrieval in {self.output_root} in {self.seconds:.1f} s.",
+            f"Timelines: {', '.join(e.timeline for e in self.episodes[:8])}"
+            + (f", ... ({len(self.episodes)} in all)" if len(self.episodes) > 8 else "")
+            + " (each with /frame and /time); pick one in the viewer's time panel to switch episode.",
+        ]
+        lines.append(self.sink)
+        return lines
+
+    def wait(self) -> None:
+        """Keeps a ``--serve`` server up until Ctrl-C, then shuts it down."""
+        if self.url is None or self.recording is None:
+            return
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            logger.info("Stopping the viewer servers.")
+        finally:
+            self.recording.disconnect()
+
+
+def timeline_name(source: int, episode: int, is_expert: bool, width: int) -> str:
+    """``ep005``, ``ep001_expert``, or ``expert_ds_ep002`` for an episode of a separate expert dataset."""
+    if source == EXPERT_SOURCE:
+        return f"expert_ds_ep{episode:0{width}d}"
+    return f"ep{episode:0{width}d}" + ("_expert" if is_expert else "")
+
+
+def episode_views(
+    table: FrameTable, sources: dict[int, object], selection: list[tuple[int, int]]
+) -> list[EpisodeView]:
+    """The logged episodes, with their rows in the arrays and in their dataset."""
+    width = max(3, len(str(int(table.episode.max()))) if len(table) else 3)
+    views = []
+    for source, episode in selection:
+        rows = table.episode_rows(source, episode)
+        start = sources[source].row_of_episode_start[episode]
+        is_expert = bool(table.is_expert[rows].all())
+        views.append(
+            EpisodeView(
+                source,
+                episode,
+                rows,
+                slice(start, start + len(rows)),
+                is_expert,
+                timeline_name(source, episode, is_expert, width),
+            )
+        )
+    return views
+
+
+def _dim_names(feature: dict, width: int, prefix: str) -> list[str]:
+    names = feature.get("names")
+    if isinstance(names, dict) and len(names) == 1:
+        names = next(iter(names.values()))
+    if isinstance(names, list | tuple) and len(names) == width and all(isinstance(n, str) for n in names):
+        return [str(n) for n in names]
+    return [f"{prefix}[{i}]" for i in range(width)]
+
+
+def _jpeg(frame: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    if frame.ndim == 3 and frame.shape[-1] == 4:
+        frame = frame[..., :3]
+    if frame.ndim == 3 and frame.shape[-1] == 3:
+        frame = np.ascontiguousarray(frame[..., ::-1])  # RGB -> BGR for OpenCV
+    ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise SBRError(f"Could not JPEG-encode a camera frame of shape {frame.shape}.")
+    return buf.tobytes()
+
+
+def _runs(values: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` index ranges of equal consecutive values."""
+    if len(values) == 0:
+        return []
+    cuts = np.flatnonzero(values[1:] != values[:-1]) + 1
+    bounds = np.concatenate([[0], cuts, [len(values)]])
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def segment_label(segment: dict) -> str:
+    """The label of a segment in the lanes view."""
+    steps = segment.get("steps") or []
+    step_text = f"step {steps[0]}" if len(steps) == 1 else f"steps {min(steps)}-{max(steps)}" if steps else ""
+    return (
+        f"ep {segment['source_episode']} frames {segment['start']}-{segment['end']} "
+        f"-> output ep {segment['output_episode']} ({step_text})"
+    )
+
+
+def lane_classes(table: FrameTable, view: EpisodeView, report: dict) -> np.ndarray:
+    """Frame classes of one episode for the lanes: the frame table's, with context frames marked."""
+    classes = table.category[view.rows].copy()
+    if view.source != MAIN_SOURCE or view.is_expert:
+        return classes
+    frames = table.frame[view.rows]
+    for seg in segments_of(report, view.episode):
+        inside = (frames >= int(seg["start"])) & (frames <= int(seg["end"])) & (classes < RETRIEVED)
+        classes[inside] = CONTEXT
+    return classes
+
+
+def all_classes(num_steps: int) -> list[int]:
+    """Every frame class, for legends and annotation contexts."""
+    return [EXPERT, *(RETRIEVED + k for k in range(num_steps)), CONTEXT, REACHED, REJECTED]
+
+
+def camera_keys_of(data) -> list[str]:
+    """The camera features (``observation.images.*``) of a source dataset."""
+    return [k for k in data.dataset.meta.camera_keys if k.startswith("observation.images.")]
+
+
+def camera_name(key: str) -> str:
+    """``observation.images.top`` -> ``top``."""
+    return key.removeprefix("observation.images.")
+
+
+def make_blueprint(camera_names: list[str], timeline: str | None, map_description: str, report: dict):
+    """The layout: cameras and text left; similarity, weights, lanes, proprio and action middle; the map
+    right. The time panel starts on ``timeline``."""
+    import rerun.blueprint as rrb
+
+    crit, thr = criterion_names(report)
+    cameras = [rrb.Spatial2DView(origin=f"camera/{name}", name=name) for name in camera_names]
+    left_top = cameras[0] if len(cameras) == 1 else rrb.Grid(*cameras) if cameras else None
+    text = rrb.Tabs(
+        rrb.TextDocumentView(origin="episode/info", name="Episode"),
+        rrb.TextDocumentView(origin="report", name="Retrieval"),
+    )
+    left = rrb.Vertical(left_top, text, row_shares=[3, 2]) if left_top is not None else text
+    middle = rrb.Vertical(
+        rrb.TimeSeriesView(origin="sbr/similarity", name=f"{crit} per retrieval step, {thr} line"),
+        rrb.TimeSeriesView(contents=["sbr/weight", "sbr/step"], name="Weight and retrieval step"),
+        rrb.StateTimelineView(origin="sbr/lanes", name="Frames and retrieved segments"),
+        rrb.TimeSeriesView(contents=["robot/state", "robot/environment_state"], name="State"),
+        rrb.TimeSeriesView(origin="robot/action", name="Action"),
+        row_shares=[3, 2, 2, 2, 2],
+    )
+    right = rrb.Spatial2DView(origin="latent_map", name=f"Latent map ({map_description})")
+    return rrb.Blueprint(
+        rrb.Horizontal(left, middle, right, column_shares=[2, 3, 3]),
+        rrb.TimePanel(timeline=f"{timeline}/frame" if timeline else None),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )
+
+
+def _report_markdown(output: RetrievalOutput, lmap: LatentMap) -> str:
+    r = output.report
+    p = r["parameters"]
+    crit, thr = criterion_names(r)
+    search = r.get("search", {}).get(str(p.get("delta")), {})
+    lines = [
+        f"# Retrieval of `{r['source']['repo_id']}`",
+        "",
+        f"Output: `{output.root}`" + (f" (`{r['output']['repo_id']}`)" if r.get("output") else ""),
+        "",
+        f"- method `{p.get('method', 'sbr')}`, search `{p.get('search')}`, encoder `{p.get('encoder')}`",
+        f"- {thr} = {output.table.threshold:g}, K = {p.get('k')}, γ = {p.get('gamma')}, context "
+        f"{p.get('context_before')} before / {p.get('context_after')} after",
+        f"- radius {search.get('radius', float('nan')):.4g}; retrieved per step "
+        f"{search.get('retrieved_per_step')}; {search.get('num_retrieved')} frames in "
+        f"{len(r.get('segments', []))} segments",
+        f"- {len(r['expert_episodes'])} expert episodes ({r.get('num_expert_frames')} frames), "
+        f"{len(r['imperfect_episodes'])} imperfect ({r.get('num_imperfect_frames')} frames)",
+        "",
+        f"Latent map: {latent_name(r)}, {lmap.description}. Colours: expert green, retrieved by step "
+        f"(purple = step 0 to yellow = step K-1), reached ({crit} > {thr}, not retrieved) light blue, "
+        "rejected grey; the white dot is the current frame.",
+    ]
+    return "\n".join(lines)
+
+
+def _episode_markdown(output: RetrievalOutput, view: EpisodeView, classes: np.ndarray) -> str:
+    r = output.report
+    table = output.table
+    crit, thr = criterion_names(r)
+    n = len(view.rows)
+    if view.is_expert:
+        out = expert_output_episode(r, view.source, view.episode)
+        where = f" as output episode {out}" if out is not None else ""
+        return (
+            f"# {view.label}: EXPERT\n\n{n} frames, kept whole{where} with weight 1. Expert frames are the "
+            f"reference set of the search, so they have no {crit}."
+        )
+    steps = table.step[view.rows]
+    retrieved = steps >= 0
+    lines = [
+        f"# {view.label}: imperfect",
+        "",
+        f"{n} frames: {int(retrieved.sum())} retrieved"
+        + (f" (steps {int(steps[retrieved].min())}-{int(steps[retrieved].max())})" if retrieved.any() else "")
+        + f", {int(table.expert_like[view.rows].sum())} expert-like ({crit} > {thr} at step 0), "
+        f"{int((classes == REACHED).sum())} reached and not retrieved, {int((classes == CONTEXT).sum())} "
+        f"context, {int((classes == REJECTED).sum())} rejected.",
+        "",
+    ]
+    segs = segments_of(r, view.episode) if view.source == MAIN_SOURCE else []
+    if segs:
+        lines += [
+            "| output episode | frames written | retrieved | steps |",
+            "|---|---|---|---|",
+        ]
+        for s in segs:
+            lines.append(
+                f"| {s['output_episode']} | {s['start']}-{s['end']} | {s['first_retrieved']}-"
+                f"{s['last_retrieved']} ({s['num_retrieved']}) | {s['steps']} |"
+            )
+    else:
+        lines.append("No segment of this episode was retrieved.")
+    return "\n".join(lines)
+
+
+class _Logger:
+    """Logs one retrieval output to a Rerun recording stream."""
+
+    def __init__(self, rec, output: RetrievalOutput, sources: dict, lmap: LatentMap, jpeg_quality: int):
+        """Args: the recording stream, the retrieval output, its source datasets (by source id), the latent
+        map of every frame and the JPEG quality of the camera frames."""
+        self.rec = rec
+        self.output = output
+        self.table = output.table
+        self.sources = sources
+        self.lmap = lmap
+        self.jpeg_quality = jpeg_quality
+        self.timestamps = {
+            s: np.asarray(
+                d.dataset.hf_dataset.with_format("numpy", columns=["timestamp"])[:]["timestamp"],
+                dtype=np.float64,
+            ).reshape(-1)
+            for s, d in sources.items()
+        }
+        self.cameras = camera_keys_of(sources[MAIN_SOURCE])
+        self.num_steps = max(self.table.num_steps, len(self.table.criterion))
+
+    def log_static(self, views: list[EpisodeView]) -> None:
+        """Legends, series styles, the latent map and the report text."""
+        import rerun as rr
+
+        rec, table = self.rec, self.table
+        classes = all_classes(self.num_steps)
+        rec.log(
+            "/",
+            rr.AnnotationContext([(c, class_label(c), class_color(c, self.num_steps)) for c in classes]),
+            static=True,
+        )
+        crit, thr = criterion_names(self.output.report)
+        for k in range(len(table.criterion)):
+            rec.log(
+                f"sbr/similarity/step_{k:02d}",
+                rr.SeriesLines(names=f"{crit} at step {k}", colors=step_color(k, self.num_steps), widths=1.5),
+                static=True,
+            )
+        rec.log(
+            "sbr/similarity/threshold",
+            rr.SeriesLines(names=f"{thr} = {table.threshold:g}", colors=THRESHOLD_COLOR, widths=1.0),
+            static=True,
+        )
+        rec.log("sbr/weight", rr.SeriesLines(names="weight", colors=(230, 230, 230), widths=1.5), static=True)
+        rec.log(
+            "sbr/step",
+            rr.SeriesPoints(
+                names="retrieval step", colors=(248, 205, 37), markers="circle", marker_sizes=3.0
+            ),
+            static=True,
+        )
+        rec.log(
+            "sbr/lanes/frames",
+            rr.StateConfiguration(
+                values=[class_label(c) for c in classes],
+                colors=[class_color(c, self.num_steps) for c in classes],
+            ),
+            static=True,
+        )
+        segments = list(self.output.report.get("segments", []))
+        if segments:
+            rec.log(
+                "sbr/lanes/segments",
+                rr.StateConfiguration(
+                    values=[segment_label(s) for s in segments],
+                    colors=[step_color(min(s["steps"] or [0]), self.num_steps) for s in segments],
+                ),
+                static=True,
+            )
+        main = self.sources[MAIN_SOURCE]
+        for entity, feature_key, values in self._robot_blocks(main):
+            rec.log(
+                entity,
+                rr.SeriesLines(
+                    names=_dim_names(main.dataset.meta.features[feature_key], values.shape[1], entity)
+                ),
+                static=True,
+            )
+        coords = self.lmap.coords
+        for group, ids in LATENT_GROUPS.items():
+            mask = table.category >= RETRIEVED if ids is None else np.isin(table.category, ids)
+            if mask.any():
+                rec.log(
+                    f"latent_map/{group}",
+                    rr.Points2D(coords[mask], class_ids=table.category[mask], radii=rr.Radius.ui_points(2.0)),
+                    static=True,
+                )
+        rec.log(
+            "latent_map/current",
+            rr.Points2D.from_fields(colors=CURRENT_COLOR, radii=rr.Radius.ui_points(6.0), draw_order=100.0),
+            static=True,
+        )
+        rec.log(
+            "report",
+            rr.TextDocument(_report_markdown(self.output, self.lmap), media_type="text/markdown"),
+            static=True,
+        )
+
+    @staticmethod
+    def _robot_blocks(data) -> list[tuple[str, str, np.ndarray]]:
+        entity = {
+            "observation.state": "robot/state",
+            "observation.environment_state": "robot/environment_state",
+        }
+        blocks = [(entity[name], name, values) for name, values in data.blocks if name in entity]
+        return blocks + [("robot/action", "action", data.actions)]
+
+    def log_episode(self, view: EpisodeView) -> int:
+        """Logs one episode on its own timelines; returns the number of camera images logged."""
+        import rerun as rr
+
+        from lerobot_sbr.camera_frames import decode_episode_frames
+
+        rec, table = self.rec, self.table
+        data = self.sources[view.source]
+        n = len(view.rows)
+        frames = table.frame[view.rows]
+        seconds = self.timestamps[view.source][view.dataset_rows]
+        index = [
+            rr.TimeColumn(view.frame_timeline, sequence=frames),
+            rr.TimeColumn(view.time_timeline, duration=seconds),
+        ]
+
+        def at(mask: np.ndarray) -> list:
+            return [
+                rr.TimeColumn(view.frame_timeline, sequence=frames[mask]),
+                rr.TimeColumn(view.time_timeline, duration=seconds[mask]),
+            ]
+
+        images = 0
+        for key in self.cameras:
+            pixels = decode_episode_frames(data.dataset, key, view.episode, view.dataset_rows)
+            if len(pixels) != n:
+                raise SBRError(
+                    f"Camera {key} of {view.label} decoded {len(pixels)} frames for {n} dataset rows; the "
+                    "video does not match the data files. Re-download the dataset."
+                )
+            blobs = [_jpeg(p, self.jpeg_quality) for p in pixels]
+            rec.send_columns(
+                f"camera/{camera_name(key)}",
+                indexes=index,
+                columns=rr.EncodedImage.columns(blob=blobs, media_type=[JPEG] * n),
+            )
+            images += n
+        for entity, _, values in self._robot_blocks(data):
+            rec.send_columns(
+                entity, indexes=index, columns=rr.Scalars.columns(scalars=values[view.dataset_rows])
+            )
+
+        if not view.is_expert:
+            for k, values in enumerate(table.criterion[:, view.rows]):
+                rec.send_columns(
+                    f"sbr/similarity/step_{k:02d}", indexes=index, columns=rr.Scalars.columns(scalars=values)
+                )
+            rec.send_columns(
+                "sbr/similarity/threshold",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=np.full(n, table.threshold)),
+            )
+        rec.send_columns(
+            "sbr/weight", indexes=index, columns=rr.Scalars.columns(scalars=table.weight[view.rows])
+        )
+        steps = table.step[view.rows]
+        retrieved = steps >= 0
+        if retrieved.any():
+            rec.send_columns(
+                "sbr/step", indexes=at(retrieved), columns=rr.Scalars.columns(scalars=steps[retrieved])
+            )
+
+        classes = lane_classes(table, view, self.output.report)
+        starts = [a for a, _ in _runs(classes)]
+        lane_at = np.zeros(n, dtype=bool)
+        lane_at[starts] = True
+        rec.send_columns(
+            "sbr/lanes/frames",
+            indexes=at(lane_at),
+            columns=rr.StateChange.columns(state=[class_label(int(c)) for c in classes[starts]]),
+        )
+        self._log_segments(view, frames, seconds)
+
+        coords = self.lmap.coords[view.rows]
+        rec.send_columns(
+            "latent_map/current",
+            indexes=index,
+            columns=rr.Points2D.columns(positions=coords),
+        )
+        first = np.zeros(n, dtype=bool)
+        first[0] = True
+        rec.send_columns(
+            "latent_map/episode",
+            indexes=at(first),
+            columns=rr.LineStrips2D.columns(strips=[coords], colors=[(255, 255, 255, 110)]),
+        )
+        rec.send_columns(
+            "episode/info",
+            indexes=at(first),
+            columns=rr.TextDocument.columns(
+                text=[_episode_markdown(self.output, view, classes)], media_type=["text/markdown"]
+            ),
+        )
+        return images
+
+    def _log_segments(self, view: EpisodeView, frames: np.ndarray, seconds: np.ndarray) -> None:
+        """Each segment as a labelled range: its label from ``start`` to ``end``, a reset after ``end``."""
+        import rerun as rr
+
+        if view.source != MAIN_SOURCE or view.is_expert:
+            return
+        position = {int(f): i for i, f in enumerate(frames)}
+        dt = float(np.median(np.diff(seconds))) if len(seconds) > 1 else 0.0
+        changes: dict[int, tuple[float, str]] = {}
+        for seg in segments_of(self.output.report, view.episode):
+            start, end = int(seg["start"]), int(seg["end"])
+            after = end + 1
+            after_s = seconds[position[after]] if after in position else seconds[position[end]] + dt
+            changes.setdefault(after, (after_s, ""))
+            changes[start] = (seconds[position[start]], segment_label(seg))
+        if not changes:
+            return
+        keys = sorted(changes)
+        self.rec.send_columns(
+            "sbr/lanes/segments",
+            indexes=[
+                rr.TimeColumn(view.frame_timeline, sequence=keys),
+                rr.TimeColumn(view.time_timeline, duration=[changes[k][0] for k in keys]),
+            ],
+            columns=rr.StateChange.columns(state=[changes[k][1] for k in keys]),
+        )
+
+
+def _bundled_viewer() -> str | None:
+    """The ``rerun`` viewer installed beside this Python (a venv's bin/ is often not on PATH)."""
+    candidate = Path(sys.executable).parent / "rerun"
+    return str(candidate) if candidate.exists() else None
+
+
+def _open_sink(rec, opts: InspectOptions, blueprint) -> tuple[str, str | None]:
+    """Connects the recording to the chosen sink; returns a line for the summary and the web URL."""
+    import rerun as rr
+
+    if opts.save:
+        path = Path(opts.save).expanduser().resolve()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(path, default_blueprint=blueprint)
+        return f"Saved {path}; open it with `rerun {path}`.", None
+    if opts.serve:
+        try:
+            uri = rec.serve_grpc(
+                grpc_port=opts.grpc_port,
+                default_blueprint=blueprint,
+                server_memory_limit=opts.serve_memory_limit,
+            )
+            rr.serve_web_viewer(web_port=opts.port, open_browser=False, connect_to=uri)
+        except Exception as e:  # the bindings raise RuntimeError/OSError when a port is taken
+            raise SBRError(
+                f"Could not serve the viewer on ports {opts.port} (web) / {opts.grpc_port} (gRPC): {e}. "
+                "Choose free ones with --port and --grpc-port."
+            ) from e
+        url = f"http://localhost:{opts.port}/?url={urllib.parse.quote(uri, safe='')}"
+        logger.info("Web viewer: %s (gRPC %s)", url, uri)
+        return (
+            f"Serving the web viewer at {url} (data over gRPC at {uri}); from another machine, tunnel both "
+            f"ports (ssh -L {opts.port}:localhost:{opts.port} -L {opts.grpc_port}:localhost:{opts.grpc_port} "
+            "HOST). Ctrl-C stops it.",
+            url,
+        )
+    executable = shutil.which("rerun") or _bundled_viewer()
+    try:
+        rr.spawn(
+            port=opts.grpc_port,
+            memory_limit="75%",
+            executable_path=executable,
+            default_blueprint=blueprint,
+            recording=rec,
+        )
+    except Exception as e:
+        raise SBRError(
+            f"Could not start a local Rerun viewer ({type(e).__name__}: {e}). On a machine without a display "
+            "use --save FILE.rrd (and open it with `rerun FILE.rrd`) or --serve (a web viewer)."
+        ) from e
+    return "Streamed to a local Rerun viewer.", None
+
+
+def run_inspect(opts: InspectOptions) -> InspectResult:
+    """Logs a retrieval output to Rerun (file, local viewer or web viewer).
+
+    Reads ``sbr_report.json`` and ``sbr_frames.npz`` of the output and the source dataset the report names;
+    recomputes nothing and loads no model. With ``serve``, the servers keep running in this process: call
+    :meth:`InspectResult.wait` to block until Ctrl-C.
+
+    Raises:
+        SBRError: The folder is not a retrieval output, its source dataset is missing or changed, or an option
+            is invalid.
+    """
+    import rerun as rr
+
+    t0 = time.perf_counter()
+    opts.validate()
+    output = load_retrieval_output(resolve_output_root(opts.target, opts.root))
+    table = output.table
+    selection = parse_episode_selection(opts.episodes, table)
+    sources = load_source_datasets(output, opts.source_root, opts.expert_root)
+    lmap = latent_map(output.arrays["latents"], opts.latent_map)
+    views = episode_views(table, sources, selection)
+    interesting = [v for v in views if (table.step[v.rows] >= 0).any()] or views
+    blueprint = make_blueprint(
+        [camera_name(k) for k in camera_keys_of(sources[MAIN_SOURCE])],
+        interesting[0].timeline if interesting else None,
+        lmap.description,
+        output.report,
+    )
+    rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
+    sink, url = _open_sink(rec, opts, blueprint)
+    logger_ = _Logger(rec, output, sources, lmap, opts.jpeg_quality)
+    name = output.report.get("output", {}).get("repo_id") or output.root.name
+    rec.send_recording_name(f"{name} ({criterion_names(output.report)[1]}={output.table.threshold:g})")
+    logger_.log_static(views)
+    images = 0
+    for i, view in enumerate(views):
+        logger.info("Logging %s (%d/%d, %d frames)", view.label, i + 1, len(views), len(view.rows))
+        images += logger_.log_episode(view)
+    rec.flush()
+    if url is None:
+        rec.disconnect()
+    return InspectResult(
+        output_root=output.root,
+        episodes=views,
+        frames=int(sum(len(v.rows) for v in views)),
+        images=images,
+        sink=sink,
+        seconds=time.perf_counter() - t0,
+        url=url,
+        recording=rec if url is not None else None,
+    )
