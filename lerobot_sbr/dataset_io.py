@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,10 +18,6 @@ ENV_STATE_KEY = "observation.environment_state"
 ACTION_KEY = "action"
 IMAGE_PREFIX = "observation.images."
 DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
-
-# A hook for camera features (issue "camera features"): given the loaded source, returns extra state blocks
-# as (name, array of shape (frames, dims)) in frame order.
-ImageBlockFn = Callable[["SourceData"], list[tuple[str, np.ndarray]]]
 
 
 @dataclass
@@ -139,11 +134,11 @@ def _column(hf_dataset, key: str, n: int) -> np.ndarray:
     return np.asarray(values).reshape(n, -1)
 
 
-def read_source(dataset, image_blocks: ImageBlockFn | None = None) -> SourceData:
+def read_source(dataset) -> SourceData:
     """Reads the state blocks, actions and episode layout of a loaded LeRobotDataset.
 
-    State = ``observation.state`` plus ``observation.environment_state`` when present, plus whatever
-    ``image_blocks`` adds (camera features).
+    State = ``observation.state`` plus ``observation.environment_state`` when present; camera blocks are
+    added by the caller (:mod:`lerobot_sbr.image_features`).
     """
     features = dataset.meta.features
     for key, flag in ((STATE_KEY, "observation.state"), (ACTION_KEY, "action")):
@@ -184,8 +179,6 @@ def read_source(dataset, image_blocks: ImageBlockFn | None = None) -> SourceData
     )
     for name, values in source.blocks + [("action", actions)]:
         _check_finite_frames(name, values, episode_index, frame_index)
-    if image_blocks is not None:
-        source.blocks.extend(image_blocks(source))
     return source
 
 

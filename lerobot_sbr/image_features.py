@@ -17,7 +17,7 @@ from lerobot_sbr.camera_frames import camera_keys, iter_episode_frames
 from lerobot_sbr.dataset_io import SourceData
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.feature_cache import FeatureCache, cache_key, default_cache_dir
-from lerobot_sbr.r3m import R3M_VARIANTS, file_sha256, load_imagenet_resnet18, load_r3m, resolve_r3m_weights
+from lerobot_sbr.r3m import file_sha256, load_imagenet_resnet18, load_r3m, resolve_r3m_weights
 
 logger = logging.getLogger(__name__)
 
@@ -196,8 +196,3 @@ def camera_arrays(source: SourceData, options: ImageFeatureOptions) -> tuple[str
         arrays[key] = _extract(source, key, kind, encoder, options)
         cache.save(entry, arrays[key], fields)
     return kind, arrays
-
-
-def feature_dim(kind: str) -> int:
-    """Width of a pretrained encoder's features."""
-    return 512 if kind == "resnet18" else R3M_VARIANTS[kind][1]
