@@ -1,0 +1,679 @@
+"""Policy benchmark (issue 7): SBR against BC on expert data, BC on all data and an ILID-style baseline.
+
+Everything goes through the real command-line pipeline, in subprocesses:
+
+1. ``lerobot-sbr make-dataset metaworld`` writes the mixed-quality dataset of each task (once per task);
+2. ``lerobot-sbr retrieve`` (SBR with an encoder, or ``--method ilid``) writes the training dataset of each
+   retrieval method and training seed;
+3. ``lerobot-train --policy.type=baku_sbr`` trains the same policy config for every method
+   (BC-exp: the source restricted to the expert episodes with ``--dataset.episodes``; BC-all: the whole
+   source; SBR / ILID: the retrieval output, with its ``sbr.weight`` column);
+4. ``lerobot-eval --env.type=sbr_metaworld`` measures the success rate (``eval_info.json``).
+
+Retrieval precision / recall are computed from ``sbr_frames.npz`` against the generator's episode labels
+(``meta/metaworld_labels.json``): a frame of an imperfect episode is *useful* when it comes from a
+``noisy_*`` episode or from a ``recovery`` episode at or after its hand-over to the expert; frames of
+``random``, ``wrong_goal`` and ``failed_grasp`` episodes and the random prefix of ``recovery`` are not.
+
+Results (markdown table of mean ± standard error over seeds, raw JSON, a PNG plot, the command and the
+versions) go to ``--results-dir`` (default ``benchmarks/results``). A gap under two standard errors of the
+difference is reported as no difference.
+
+Examples::
+
+    # the whole grid of the issue (3 tasks, 5 seeds, all methods, the N_e sweep); hours of CPU
+    python benchmarks/policy_benchmark.py --config configs/benchmark/state_full.json
+    # what fits a CPU time box
+    python benchmarks/policy_benchmark.py --config configs/benchmark/state_small.json
+    # a 2-minute smoke run of the pipeline
+    python benchmarks/policy_benchmark.py --config configs/benchmark/state_tiny.json
+
+Runs are cached: a run whose ``result.json`` exists in the work folder is not repeated (``--rerun`` repeats).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+
+# Method name -> extra `lerobot-sbr retrieve` flags (None: no retrieval, trains on the source dataset).
+RETRIEVAL_METHODS: dict[str, list[str]] = {
+    "sbr_world_model": ["--encoder", "world_model"],
+    "sbr_autoencoder": ["--encoder", "autoencoder"],
+    "sbr_none": ["--encoder", "none"],
+    "ilid": ["--method", "ilid"],
+}
+SOURCE_METHODS = ("bc_exp", "bc_all")
+ALL_METHODS = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
+LABELS = {
+    "bc_exp": "BC-exp",
+    "bc_all": "BC-all",
+    "sbr_world_model": "SBR (world model)",
+    "sbr_autoencoder": "SBR (autoencoder)",
+    "sbr_none": "SBR (no encoder)",
+    "ilid": "ILID-style",
+}
+
+
+# ---------------------------------------------------------------------------------------------- statistics
+def mean_se(values: list[float]) -> tuple[float, float | None]:
+    """Mean and standard error of the mean (sample std / sqrt(n)); SE is None for fewer than 2 values."""
+    if not values:
+        return math.nan, None
+    arr = np.asarray(values, dtype=float)
+    if len(arr) < 2:
+        return float(arr.mean()), None
+    return float(arr.mean()), float(arr.std(ddof=1) / math.sqrt(len(arr)))
+
+
+def compare(a: list[float], b: list[float]) -> str:
+    """Verdict on mean(a) - mean(b): 'better' / 'worse' when the gap is at least two standard errors of the
+    difference (sqrt(se_a² + se_b²)), 'no difference' under that, 'n/a' without standard errors."""
+    ma, sa = mean_se(a)
+    mb, sb = mean_se(b)
+    if sa is None or sb is None:
+        return "n/a (1 seed)"
+    gap = ma - mb
+    se = math.sqrt(sa**2 + sb**2)
+    if se == 0:
+        return "no difference" if gap == 0 else ("better" if gap > 0 else "worse")
+    if abs(gap) < 2 * se:
+        return "no difference"
+    return "better" if gap > 0 else "worse"
+
+
+def fmt_mean_se(values: list[float], digits: int = 1) -> str:
+    m, s = mean_se(values)
+    if math.isnan(m):
+        return "–"
+    return f"{m:.{digits}f}" if s is None else f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+# ----------------------------------------------------------------------------------- retrieval vs labels
+def useful_frame_mask(labels: dict, episode_index: np.ndarray, frame_index: np.ndarray) -> np.ndarray:
+    """Per frame: whether it is useful according to the generator's labels (see the module docstring)."""
+    by_ep = {e["episode_index"]: e for e in labels["episodes"]}
+    out = np.zeros(len(episode_index), dtype=bool)
+    for i, (ep, fr) in enumerate(zip(episode_index.tolist(), frame_index.tolist(), strict=True)):
+        e = by_ep[ep]
+        kind = e["kind"]
+        if kind.startswith("noisy_"):
+            out[i] = True
+        elif kind == "recovery":
+            out[i] = fr >= int(e.get("handover_frame", 0))
+    return out
+
+
+def retrieval_quality(frames_npz: str | Path, labels: dict) -> dict:
+    """Precision / recall of the retrieved imperfect frames against the labels, and counts per kind."""
+    z = np.load(frames_npz)
+    rows = z["imperfect_rows"]
+    ep = z["episode_index"][rows]
+    fr = z["frame_index"][rows]
+    retrieved = z["step"] >= 0
+    return precision_recall(retrieved, ep, fr, labels) | {
+        "radius": float(z["radius"]),
+        "delta": float(z["delta"]) if "delta" in z.files else None,
+    }
+
+
+def precision_recall(retrieved: np.ndarray, ep: np.ndarray, fr: np.ndarray, labels: dict) -> dict:
+    """Precision = useful retrieved / retrieved; recall = useful retrieved / useful imperfect frames."""
+    useful = useful_frame_mask(labels, ep, fr)
+    n_ret = int(retrieved.sum())
+    tp = int((retrieved & useful).sum())
+    kinds = {e["episode_index"]: e["kind"] for e in labels["episodes"]}
+    per_kind: dict[str, int] = {}
+    for e in ep[retrieved].tolist():
+        per_kind[kinds[e]] = per_kind.get(kinds[e], 0) + 1
+    return {
+        "retrieved_frames": n_ret,
+        "useful_frames": int(useful.sum()),
+        "imperfect_frames": len(retrieved),
+        "precision": tp / n_ret if n_ret else math.nan,
+        "recall": tp / int(useful.sum()) if useful.any() else math.nan,
+        "retrieved_per_kind": dict(sorted(per_kind.items())),
+    }
+
+
+def delta_sweep(
+    frames_npz: str | Path,
+    labels: dict,
+    deltas: list[float],
+    k: int = 10,
+    modes: tuple[str, ...] = ("trace", "literal"),
+) -> list[dict]:
+    """Re-runs the backward search on a retrieve run's saved latents (``sbr_frames.npz``) for other δ and
+    search modes, and scores each against the labels. No world-model training: milliseconds per setting."""
+    from lerobot_sbr.search import SearchConfig, backward_search
+
+    z = np.load(frames_npz)
+    rows = z["imperfect_rows"]
+    lat = z["latents"]
+    z_e = lat[z["is_expert"]]
+    z_o = lat[rows]
+    ep = z["episode_index"][rows]
+    fr = z["frame_index"][rows]
+    out = []
+    for mode in modes:
+        for d in deltas:
+            res = backward_search(z_e, z_o, ep, SearchConfig(delta=d, k=k, mode=mode))
+            q = precision_recall(res.step >= 0, ep, fr, labels)
+            out.append({"mode": mode, "delta": d, "k": k, "radius": float(res.radius), **q})
+    return out
+
+
+# ------------------------------------------------------------------------------------------ configuration
+@dataclass
+class BenchConfig:
+    """The grid and the scale. Every field is a key of the JSON config; flags override some of them."""
+
+    name: str = "state"
+    tasks: list[str] = field(default_factory=lambda: ["pick-place-v3", "push-v3", "assembly-v3"])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    methods: list[str] = field(default_factory=lambda: list(ALL_METHODS))
+    n_expert: int = 20
+    n_imperfect: int = 100
+    data_seed: int = 0
+    image_size: int = 0  # 0: state only; > 0: cameras (the GPU variant)
+    cameras: list[str] | None = None
+    image_features: str = "none"  # retrieve --image-features (scratch / r3m18 for the image variant)
+    retrieve_args: list[str] = field(default_factory=list)  # extra flags for every retrieve (δ, K, γ, ...)
+    train_steps: int = 5000
+    batch_size: int = 64
+    policy_args: list[str] = field(default_factory=list)  # e.g. ["--policy.n_layers=4"]
+    eval_episodes: int = 50
+    device: str = "cpu"
+    # N_e sweep (paper Table III): BC-exp and SBR on one task with 5/10/20 experts, fixed imperfect set.
+    sweep_task: str | None = "pick-place-v3"
+    sweep_n_expert: list[int] = field(default_factory=lambda: [5, 10, 20])
+    sweep_methods: list[str] = field(default_factory=lambda: ["bc_exp", "sbr_world_model"])
+    run_sweep: bool = True
+    work_dir: str = "outputs/policy_benchmark"
+    # Extra retrieval methods, name -> retrieve flags, e.g. {"sbr_none_d0.9": ["--encoder", "none",
+    # "--delta", "0.9"]}: the variants method.md invites (δ, K, γ, --search literal, ...).
+    method_variants: dict[str, list[str]] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path: str | None) -> BenchConfig:
+        if not path:
+            return cls()
+        values = json.loads(Path(path).read_text())
+        known = set(cls.__dataclass_fields__)
+        unknown = set(values) - known - {"comment"}
+        if unknown:
+            raise SystemExit(f"{path}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+        values.pop("comment", None)
+        cfg = cls(**values)
+        for name, flags in cfg.method_variants.items():
+            if name in ALL_METHODS:
+                raise SystemExit(f"method_variants: {name!r} is a built-in method name.")
+            RETRIEVAL_METHODS[name] = list(flags)
+            LABELS[name] = f"{name} ({' '.join(flags)})"
+        known_methods = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
+        bad = [m for m in cfg.methods + cfg.sweep_methods if m not in known_methods]
+        if bad:
+            raise SystemExit(f"Unknown methods {bad}; choose from {list(known_methods)}.")
+        return cfg
+
+
+# ------------------------------------------------------------------------------------------------ running
+def _env() -> dict:
+    env = dict(os.environ)
+    env.setdefault("HF_HUB_OFFLINE", "1")
+    env.setdefault("MUJOCO_GL", "egl")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("MKL_NUM_THREADS", "1")
+    env.setdefault("SVT_LOG", "1")
+    env.setdefault("WANDB_MODE", "disabled")
+    return env
+
+
+def run_cmd(cmd: list[str], log: Path) -> float:
+    """Runs a command, its output into ``log``; returns wall seconds; raises with the log tail on failure."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    print("$ " + shlex.join(cmd), flush=True)
+    with log.open("w") as f:
+        f.write("$ " + shlex.join(cmd) + "\n")
+        f.flush()
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=_env(), cwd=REPO)
+    seconds = time.time() - t0
+    if proc.returncode != 0:
+        tail = "\n".join(log.read_text().splitlines()[-30:])
+        raise RuntimeError(
+            f"command failed ({proc.returncode}) after {seconds:.0f}s: {shlex.join(cmd)}\n{tail}"
+        )
+    print(f"  done in {seconds:.0f}s", flush=True)
+    return seconds
+
+
+def repo_id(task: str, n_expert: int) -> str:
+    return f"lerobot_sbr/bench_{task}_e{n_expert}"
+
+
+def make_data(cfg: BenchConfig, task: str, work: Path) -> tuple[Path, float]:
+    root = work / "data" / f"{task}_e{cfg.n_expert}_i{cfg.n_imperfect}_s{cfg.data_seed}"
+    if (root / "meta" / "metaworld_labels.json").exists():
+        return root, 0.0
+    cmd = [str(BIN / "lerobot-sbr"), "make-dataset", "metaworld", "--task", task]
+    cmd += ["--n-expert", str(cfg.n_expert), "--n-imperfect", str(cfg.n_imperfect)]
+    cmd += ["--image-size", str(cfg.image_size), "--out", str(root), "--seed", str(cfg.data_seed), "--force"]
+    cmd += ["--repo-id", repo_id(task, cfg.n_expert)]
+    if cfg.cameras:
+        cmd += ["--cameras", *cfg.cameras]
+    return root, run_cmd(cmd, work / "logs" / f"make_{task}.log")
+
+
+def subset_experts(src_root: Path, src_repo: str, n_full: int, n_keep: int, work: Path) -> tuple[Path, str]:
+    """The source without expert episodes n_keep..n_full-1 (same imperfect set), labels remapped."""
+    out = work / "data" / f"{src_root.name}_keep{n_keep}"
+    new_repo = f"{src_repo}_keep{n_keep}"
+    if (out / "meta" / "metaworld_labels.json").exists():
+        return out, new_repo
+    from lerobot.datasets.dataset_tools import delete_episodes
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(src_repo, root=src_root)
+    drop = list(range(n_keep, n_full))
+    delete_episodes(ds, episode_indices=drop, output_dir=out, repo_id=new_repo)
+    labels = json.loads((src_root / "meta" / "metaworld_labels.json").read_text())
+    kept = [e for e in labels["episodes"] if e["episode_index"] not in set(drop)]
+    for new_i, e in enumerate(kept):
+        e["source_episode_index"] = e["episode_index"]
+        e["episode_index"] = new_i
+    labels["episodes"] = kept
+    labels["subset_of"] = str(src_root)
+    (out / "meta" / "metaworld_labels.json").write_text(json.dumps(labels, indent=2))
+    return out, new_repo
+
+
+def retrieve(cfg, method, src_root, src_repo, n_expert, seed, run_dir) -> tuple[Path, str, float]:
+    out = run_dir / "dataset"
+    out_repo = f"{src_repo}_{method}_s{seed}"
+    if (out / "sbr_report.json").exists():
+        return out, out_repo, 0.0
+    cmd = [str(BIN / "lerobot-sbr"), "retrieve", "--repo-id", src_repo, "--root", str(src_root)]
+    cmd += ["--expert-episodes", f"0-{n_expert - 1}", "--image-features", cfg.image_features]
+    cmd += RETRIEVAL_METHODS[method] + list(cfg.retrieve_args)
+    cmd += ["--seed", str(seed), "--device", cfg.device, "--output-root", str(out)]
+    cmd += ["--output-repo-id", out_repo, "--force", "--no-progress"]
+    return out, out_repo, run_cmd(cmd, run_dir / "retrieve.log")
+
+
+def train(cfg, ds_repo, ds_root, episodes, seed, run_dir) -> tuple[Path, float]:
+    out = run_dir / "train"
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    if ckpt.exists():
+        return ckpt, 0.0
+    if out.exists():
+        import shutil
+
+        shutil.rmtree(out)  # lerobot-train refuses an existing output_dir without --resume
+    cmd = [str(BIN / "lerobot-train"), "--policy.type=baku_sbr", f"--dataset.repo_id={ds_repo}"]
+    cmd += [f"--dataset.root={ds_root}", "--policy.push_to_hub=false", f"--policy.device={cfg.device}"]
+    cmd += ["--num_workers=0", f"--steps={cfg.train_steps}", f"--batch_size={cfg.batch_size}"]
+    cmd += [f"--output_dir={out}", f"--seed={seed}", "--wandb.enable=false"]
+    cmd += [f"--save_freq={cfg.train_steps}", f"--log_freq={max(1, cfg.train_steps // 10)}"]
+    if episodes is not None:
+        cmd += ["--dataset.episodes=[" + ",".join(map(str, episodes)) + "]"]
+    cmd += list(cfg.policy_args)
+    return ckpt, run_cmd(cmd, run_dir / "train.log")
+
+
+def evaluate(cfg, ckpt, task, run_dir) -> tuple[float, float]:
+    out = run_dir / "eval"
+    info = out / "eval_info.json"
+    if not info.exists():
+        if out.exists():
+            import shutil
+
+            shutil.rmtree(out)
+        cmd = [str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=sbr_metaworld"]
+        cmd += [f"--env.task={task}", f"--eval.n_episodes={cfg.eval_episodes}", "--eval.batch_size=1"]
+        cmd += [f"--policy.device={cfg.device}", f"--output_dir={out}"]
+        if cfg.image_size == 0:
+            cmd += ["--env.cameras=none"]
+        else:
+            cmd += [f"--env.cameras={','.join(cfg.cameras or ['corner2', 'gripperPOV'])}"]
+            cmd += [f"--env.image_size={cfg.image_size}"]
+        seconds = run_cmd(cmd, run_dir / "eval.log")
+    else:
+        seconds = 0.0
+    data = json.loads(info.read_text())
+    return float(data["overall"]["pc_success"]), seconds
+
+
+def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) -> dict:
+    run_dir = work / "runs" / f"{task}_e{n_expert}" / method / f"seed{seed}"
+    result_file = run_dir / "result.json"
+    if result_file.exists() and not rerun:
+        return json.loads(result_file.read_text())
+    if rerun and run_dir.exists():
+        import shutil
+
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    labels = json.loads((src_root / "meta" / "metaworld_labels.json").read_text())
+    result: dict = {"task": task, "method": method, "seed": seed, "n_expert": n_expert}
+    n_total = len(labels["episodes"])
+    if method == "bc_exp":
+        ds_repo, ds_root, episodes = src_repo, src_root, list(range(n_expert))
+        result["retrieve_s"] = 0.0
+    elif method == "bc_all":
+        ds_repo, ds_root, episodes = src_repo, src_root, None
+        result["retrieve_s"] = 0.0
+        result["train_episodes"] = n_total
+    else:
+        ds_root, ds_repo, result["retrieve_s"] = retrieve(
+            cfg, method, src_root, src_repo, n_expert, seed, run_dir
+        )
+        episodes = None
+        report = json.loads((ds_root / "sbr_report.json").read_text())
+        result["retrieval"] = retrieval_quality(ds_root / "sbr_frames.npz", labels)
+        result["retrieval"]["segments"] = len(report.get("segments", []))
+        result["retrieval"]["output_frames"] = report["output"]["num_frames"]
+    ckpt, result["train_s"] = train(cfg, ds_repo, ds_root, episodes, seed, run_dir)
+    result["success"], result["eval_s"] = evaluate(cfg, ckpt, task, run_dir)
+    result_file.write_text(json.dumps(result, indent=2))
+    print(f"  {task} {method} seed {seed} N_e={n_expert}: success {result['success']:.0f}%", flush=True)
+    return result
+
+
+# ----------------------------------------------------------------------------------------------- reporting
+def per_seed_means(results: list[dict], method: str, tasks: list[str]) -> list[float]:
+    """Per training seed, the method's success averaged over the tasks (seeds that have every task)."""
+    seeds = sorted({r["seed"] for r in results if r["method"] == method})
+    out = []
+    for s in seeds:
+        vals = {r["task"]: r["success"] for r in results if r["method"] == method and r["seed"] == s}
+        if all(t in vals for t in tasks):
+            out.append(float(np.mean([vals[t] for t in tasks])))
+    return out
+
+
+COMPARED = ("bc_exp", "bc_all", "ilid")
+
+
+def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
+    def vals(task, method):
+        return [r["success"] for r in results if r["task"] == task and r["method"] == method]
+
+    header = " | ".join(f"vs {LABELS[o]}" for o in COMPARED)
+    lines = ["| method | " + " | ".join(tasks) + f" | mean over tasks | {header} |"]
+    lines.append("|---" * (len(tasks) + 2 + len(COMPARED)) + "|")
+    for m in methods:
+        cells = [fmt_mean_se(vals(t, m)) for t in tasks]
+        mine = per_seed_means(results, m, tasks)
+        vs = []
+        for o in COMPARED:
+            theirs = per_seed_means(results, o, tasks)
+            vs.append("–" if m == o or not theirs or not mine else compare(mine, theirs))
+        row = [LABELS[m], *cells, fmt_mean_se(mine), *vs]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def retrieval_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
+    lines = [
+        "| task | method | retrieved frames | output frames | precision | recall "
+        "| retrieved per kind (first seed) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for t in tasks:
+        for m in methods:
+            rs = [r for r in results if r["task"] == t and r["method"] == m and "retrieval" in r]
+            if not rs:
+                continue
+            q = [r["retrieval"] for r in rs]
+            prec = [x["precision"] for x in q if not math.isnan(x["precision"])]
+            lines.append(
+                f"| {t} | {LABELS[m]} | {fmt_mean_se([x['retrieved_frames'] for x in q], 0)} | "
+                f"{fmt_mean_se([x['output_frames'] for x in q], 0)} | "
+                f"{fmt_mean_se(prec, 2) if prec else 'n/a (nothing retrieved)'} | "
+                f"{fmt_mean_se([x['recall'] for x in q], 3)} | {q[0]['retrieved_per_kind']} |"
+            )
+    return lines
+
+
+def timing_table(results: list[dict]) -> list[str]:
+    lines = [
+        "| method | runs | retrieve s (mean) | train s (mean) | eval s (mean) |",
+        "|---|---|---|---|---|",
+    ]
+    for m in (*SOURCE_METHODS, *RETRIEVAL_METHODS):
+        rs = [r for r in results if r["method"] == m and r.get("train_s", 0) > 0]
+        if rs:
+            lines.append(
+                f"| {LABELS[m]} | {len(rs)} | {np.mean([r['retrieve_s'] for r in rs]):.0f} | "
+                f"{np.mean([r['train_s'] for r in rs]):.0f} | {np.mean([r['eval_s'] for r in rs]):.0f} |"
+            )
+    return lines
+
+
+def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) -> bool:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed: no plot (pip install matplotlib)")
+        return False
+    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(tasks) * max(1, len(methods)) / 3, 3.6))
+    width = 0.8 / max(1, len(methods))
+    for j, m in enumerate(methods):
+        means, ses = [], []
+        for t in tasks:
+            mu, se = mean_se([r["success"] for r in results if r["task"] == t and r["method"] == m])
+            means.append(mu)
+            ses.append(se or 0.0)
+        x = np.arange(len(tasks)) + (j - (len(methods) - 1) / 2) * width
+        ax.bar(x, means, width, yerr=ses, capsize=3, label=LABELS[m])
+        for t_i, t in enumerate(tasks):
+            pts = [r["success"] for r in results if r["task"] == t and r["method"] == m]
+            ax.scatter([x[t_i]] * len(pts), pts, color="k", s=8, zorder=3)
+    ax.set_xticks(np.arange(len(tasks)), tasks)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=7)
+    ax.set_title("baku_sbr success (mean ± SE over seeds; dots: seeds)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return True
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for mod in ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_sbr"):
+        try:
+            out[mod] = getattr(__import__(mod), "__version__", "?")
+        except Exception as e:  # noqa: BLE001
+            out[mod] = f"not importable ({type(e).__name__})"
+    try:
+        out["git_commit"] = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:
+        pass
+    return out
+
+
+def write_report(cfg, results, sweep, results_dir: Path, command: str, wall: float, notes: list[str]) -> None:
+    results_dir.mkdir(parents=True, exist_ok=True)
+    tasks = [t for t in cfg.tasks if any(r["task"] == t for r in results)]
+    methods = [m for m in cfg.methods if any(r["method"] == m for r in results)]
+    stem = f"policy_benchmark_{cfg.name}"
+    png = results_dir / f"{stem}.png"
+    has_plot = plot(results, tasks, methods, png) if results else False
+    v = versions()
+    seeds_run = sorted({r["seed"] for r in results})
+    lines = [
+        f"# Policy benchmark: {cfg.name}",
+        "",
+        f"Command: `{command}`",
+        "",
+        f"Config: tasks {tasks}, training seeds {seeds_run}, {cfg.n_expert} expert + "
+        f"{cfg.n_imperfect} imperfect episodes (data seed {cfg.data_seed}), "
+        f"image size {cfg.image_size} (0 = state only), "
+        f"{cfg.train_steps} training steps at batch {cfg.batch_size}, policy flags {cfg.policy_args}, "
+        f"retrieve flags {cfg.retrieve_args} (defaults otherwise), {cfg.eval_episodes} eval episodes "
+        "(lerobot-eval seed 1000, identical initial states for every method).",
+        "",
+        "## Success rate (%), mean ± standard error over training seeds",
+        "",
+        "A gap under two standard errors of the difference (sqrt(SE_a² + SE_b²), over per-seed means across "
+        "tasks) is reported as *no difference*.",
+        "",
+        *success_table(results, tasks, methods),
+        "",
+        "## Retrieval against the generator's labels",
+        "",
+        "Useful imperfect frames: every frame of a `noisy_*` episode, and the frames of a `recovery` episode "
+        "from its hand-over to the expert on. Precision = useful retrieved / retrieved; recall = useful "
+        "retrieved / useful imperfect frames. Output frames include the expert episodes and the context "
+        "padding.",
+        "",
+        *retrieval_table(results, tasks, methods),
+        "",
+    ]
+    if sweep:
+        sweep_methods = [m for m in cfg.sweep_methods if any(r["method"] == m for r in sweep)]
+        lines += ["## N_e sweep (" + str(cfg.sweep_task) + ")", ""]
+        lines += ["| method | " + " | ".join(f"N_e={n}" for n in cfg.sweep_n_expert) + " |"]
+        lines += ["|---" * (len(cfg.sweep_n_expert) + 1) + "|"]
+        for m in sweep_methods:
+            cells = [
+                fmt_mean_se([r["success"] for r in sweep if r["method"] == m and r["n_expert"] == n])
+                for n in cfg.sweep_n_expert
+            ]
+            lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["## Time per run (seconds, wall, this machine)", "", *timing_table(results + sweep), ""]
+    lines += [f"Total wall time of this invocation: {wall:.0f} s.", ""]
+    if notes:
+        lines += ["## Notes", "", *notes, ""]
+    if has_plot:
+        lines += [f"![success]({png.name})", ""]
+    lines += ["## Versions", "", "```", json.dumps(v, indent=2), "```", ""]
+    (results_dir / f"{stem}.md").write_text("\n".join(lines))
+    raw = {"config": cfg.__dict__, "command": command, "versions": v, "results": results, "sweep": sweep}
+    (results_dir / f"{stem}.json").write_text(json.dumps(raw, indent=2, default=str))
+    print("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", help="JSON config (configs/benchmark/*.json); keys are BenchConfig fields.")
+    p.add_argument("--tasks", nargs="+")
+    p.add_argument("--seeds", nargs="+", type=int)
+    p.add_argument("--methods", nargs="+", help=f"Subset of {list(ALL_METHODS)} and method_variants.")
+    p.add_argument("--train-steps", type=int)
+    p.add_argument("--eval-episodes", type=int)
+    p.add_argument("--no-sweep", action="store_true", help="Skip the N_e sweep.")
+    p.add_argument("--work-dir")
+    p.add_argument("--results-dir", default=str(REPO / "benchmarks" / "results"))
+    p.add_argument("--rerun", action="store_true", help="Repeat runs whose result.json exists.")
+    p.add_argument("--note", action="append", default=[], help="Line added to the report's notes.")
+    p.add_argument(
+        "--diagnose",
+        metavar="RUN_DIR",
+        help="Only re-score a retrieve run (its folder holding dataset/sbr_frames.npz) for --deltas and both "
+        "search modes against the labels of --labels; prints a table and writes it beside the results.",
+    )
+    p.add_argument("--labels", help="With --diagnose: the source dataset's meta/metaworld_labels.json.")
+    p.add_argument("--deltas", nargs="+", type=float, default=[0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99])
+    p.add_argument("--k", type=int, default=10, help="With --diagnose: K.")
+    args = p.parse_args(argv)
+    if args.diagnose:
+        labels = json.loads(Path(args.labels).read_text())
+        rows = delta_sweep(Path(args.diagnose) / "dataset" / "sbr_frames.npz", labels, args.deltas, args.k)
+        lines = [
+            f"Re-scored search on the saved latents of {args.diagnose} (K={args.k}).",
+            "",
+            "| mode | δ | radius | retrieved frames | precision | recall | retrieved per kind |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            lines.append(
+                f"| {r['mode']} | {r['delta']} | {r['radius']:.3f} | {r['retrieved_frames']} | "
+                f"{r['precision']:.2f} | {r['recall']:.3f} | {r['retrieved_per_kind']} |"
+            )
+        print("\n".join(lines))
+        Path(args.results_dir).mkdir(parents=True, exist_ok=True)
+        stem = Path(args.results_dir) / f"delta_sweep_{Path(args.diagnose).parent.name}"
+        stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+        stem.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+        return 0
+    cfg = BenchConfig.load(args.config)
+    for key in ("tasks", "seeds", "methods", "train_steps", "eval_episodes", "work_dir"):
+        if getattr(args, key) is not None:
+            setattr(cfg, key, getattr(args, key))
+    if args.no_sweep:
+        cfg.run_sweep = False
+    unknown = [m for m in cfg.methods if m not in (*SOURCE_METHODS, *RETRIEVAL_METHODS)]
+    if unknown:
+        raise SystemExit(f"Unknown methods {unknown}; choose from {[*SOURCE_METHODS, *RETRIEVAL_METHODS]}.")
+    work = Path(cfg.work_dir)
+    if not work.is_absolute():
+        work = REPO / work
+    command = shlex.join([sys.executable, *(sys.argv if argv is None else ["policy_benchmark.py", *argv])])
+    t0 = time.time()
+    results: list[dict] = []
+    sweep: list[dict] = []
+    # Seed-major order: a time box that cuts the run leaves complete seeds.
+    data = {}
+    for task in cfg.tasks:
+        data[task] = make_data(cfg, task, work)[0]
+    for seed in cfg.seeds:
+        for task in cfg.tasks:
+            for method in cfg.methods:
+                r = run_one(
+                    cfg,
+                    task,
+                    method,
+                    seed,
+                    data[task],
+                    repo_id(task, cfg.n_expert),
+                    cfg.n_expert,
+                    work,
+                    args.rerun,
+                )
+                results.append(r)
+                write_report(
+                    cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note
+                )
+    if cfg.run_sweep and cfg.sweep_task:
+        task = cfg.sweep_task
+        src = data.get(task) or make_data(cfg, task, work)[0]
+        for seed in cfg.seeds:
+            for n in cfg.sweep_n_expert:
+                if n == cfg.n_expert:
+                    root, rid = src, repo_id(task, cfg.n_expert)
+                else:
+                    root, rid = subset_experts(src, repo_id(task, cfg.n_expert), cfg.n_expert, n, work)
+                for method in cfg.sweep_methods:
+                    sweep.append(run_one(cfg, task, method, seed, root, rid, n, work, args.rerun))
+                    write_report(
+                        cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note
+                    )
+    write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Fast checks of the policy benchmark's pure functions (no training, no simulator)."""
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "policy_benchmark.py"
+_spec = importlib.util.spec_from_file_location("policy_benchmark", _PATH)
+pb = importlib.util.module_from_spec(_spec)
+sys.modules["policy_benchmark"] = pb  # dataclasses look the module up
+_spec.loader.exec_module(pb)
+
+
+def test_mean_se():
+    m, s = pb.mean_se([10.0, 20.0, 30.0])
+    assert m == pytest.approx(20.0)
+    assert s == pytest.approx(10.0 / math.sqrt(3))
+    assert pb.mean_se([5.0]) == (5.0, None)
+    assert pb.fmt_mean_se([10.0, 20.0, 30.0]) == "20.0 ± 5.8"
+    assert pb.fmt_mean_se([5.0]) == "5.0"
+    assert pb.fmt_mean_se([]) == "–"
+
+
+def test_gap_under_two_standard_errors_is_no_difference():
+    # se of each = 10/sqrt(3) ~ 5.77; se of the difference ~ 8.16; 2 se ~ 16.3
+    a = [10.0, 20.0, 30.0]
+    assert pb.compare([x + 15 for x in a], a) == "no difference"
+    assert pb.compare([x + 17 for x in a], a) == "better"
+    assert pb.compare(a, [x + 17 for x in a]) == "worse"
+    assert pb.compare([1.0], a) == "n/a (1 seed)"
+    assert pb.compare([5.0, 5.0], [5.0, 5.0]) == "no difference"
+    assert pb.compare([6.0, 6.0], [5.0, 5.0]) == "better"
+
+
+def _labels():
+    return {
+        "episodes": [
+            {"episode_index": 0, "kind": "expert"},
+            {"episode_index": 1, "kind": "noisy_0.3"},
+            {"episode_index": 2, "kind": "recovery", "handover_frame": 2},
+            {"episode_index": 3, "kind": "random"},
+            {"episode_index": 4, "kind": "wrong_goal"},
+        ]
+    }
+
+
+def test_useful_mask_and_precision_recall():
+    # imperfect frames: ep1 x3, ep2 x4 (handover at 2), ep3 x2, ep4 x2
+    ep = np.array([1, 1, 1, 2, 2, 2, 2, 3, 3, 4, 4])
+    fr = np.array([0, 1, 2, 0, 1, 2, 3, 0, 1, 0, 1])
+    useful = pb.useful_frame_mask(_labels(), ep, fr)
+    assert useful.tolist() == [True, True, True, False, False, True, True, False, False, False, False]
+    retrieved = np.array([1, 1, 0, 1, 0, 1, 0, 1, 0, 0, 0], dtype=bool)
+    q = pb.precision_recall(retrieved, ep, fr, _labels())
+    # retrieved 5: useful ones are ep1 f0, ep1 f1, ep2 f2 -> precision 3/5; useful total 5 -> recall 3/5
+    assert q["retrieved_frames"] == 5
+    assert q["precision"] == pytest.approx(0.6)
+    assert q["recall"] == pytest.approx(0.6)
+    assert q["retrieved_per_kind"] == {"noisy_0.3": 2, "random": 1, "recovery": 2}
+    nothing = pb.precision_recall(np.zeros(len(ep), bool), ep, fr, _labels())
+    assert math.isnan(nothing["precision"]) and nothing["recall"] == 0
+
+
+def test_tables_render():
+    results = [
+        {"task": "t", "method": m, "seed": s, "success": v, "retrieve_s": 1, "train_s": 2, "eval_s": 3}
+        for m, vals in (("bc_exp", [10, 20]), ("sbr_world_model", [60, 70]))
+        for s, v in enumerate(vals)
+    ]
+    table = "\n".join(pb.success_table(results, ["t"], ["bc_exp", "sbr_world_model"]))
+    assert "| SBR (world model) | 65.0 ± 5.0 | 65.0 ± 5.0 | better | – | – |" in table
+    assert "| BC-exp | 15.0 ± 5.0 |" in table
+    assert "Time" not in table and pb.timing_table(results)[2].startswith("| BC-exp | 2 |")
+
+
+def test_full_config_covers_the_issue_grid():
+    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / "state_full.json"))
+    assert cfg.tasks == ["pick-place-v3", "push-v3", "assembly-v3"]
+    assert len(cfg.seeds) == 5 and set(cfg.methods) == set(pb.ALL_METHODS)
+    assert cfg.sweep_n_expert == [5, 10, 20] and cfg.eval_episodes == 50
