@@ -10,14 +10,17 @@ import contextlib
 import io
 import json
 import shutil
+import signal
 import socket
+import subprocess
 import sys
+import time
 import urllib.request
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import MAIN_RUN_ARGS, CliResult
+from conftest import MAIN_RUN_ARGS, VENV_BIN, CliResult
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
@@ -344,18 +347,43 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 def test_serve_starts_a_web_viewer(main_run):
+    """`lerobot-sbr inspect --serve` as a user runs it: a process that serves until it is stopped."""
     web, grpc = _free_port(), _free_port()
-    result = run_inspect(
-        InspectOptions(str(main_run.output_root), serve=True, port=web, grpc_port=grpc, episodes="5")
+    cmd = [
+        str(VENV_BIN / "lerobot-sbr"),
+        "inspect",
+        str(main_run.output_root),
+        "--serve",
+        "--port",
+        str(web),
+        "--grpc-port",
+        str(grpc),
+        "--episodes",
+        "5",
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True
     )
     try:
-        assert result.url.startswith(f"http://localhost:{web}/?url=rerun%2Bhttp")
-        assert f"{grpc}" in result.url
-        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as page:
-            assert page.status == 200
-        assert any(f"-L {web}:localhost:{web}" in line for line in result.lines())
+        deadline = time.monotonic() + 120
+        status = None
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=5) as page:
+                    status = page.status
+                    break
+            except OSError:
+                time.sleep(1)
+        assert status == 200, f"web viewer did not answer on port {web} (exit code {proc.poll()})"
     finally:
-        result.recording.disconnect()
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    assert f"http://localhost:{web}/?url=rerun%2Bhttp" in out and str(grpc) in out, out
+    assert f"-L {web}:localhost:{web}" in out, out
 
 
 # ---------------------------------------------------------------------------------------------------------
