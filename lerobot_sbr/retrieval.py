@@ -22,6 +22,7 @@ from lerobot_sbr.errors import SBRError
 from lerobot_sbr.ilid import IlidConfig, ilid_select
 from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
 from lerobot_sbr.inspection.figures import write_report_figures
+from lerobot_sbr.output_files import ARRAYS_NAME, REPORT_NAME
 from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
 from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
 from lerobot_sbr.segments import EXPERT_STEP, Segment, group_segments, segment_frame_labels
@@ -29,9 +30,6 @@ from lerobot_sbr.standardize import BlockStandardizer, standardize_actions
 from lerobot_sbr.world_model_training import WorldModelConfig, embed
 
 logger = logging.getLogger(__name__)
-
-REPORT_NAME = "sbr_report.json"
-ARRAYS_NAME = "sbr_frames.npz"
 
 
 @dataclass

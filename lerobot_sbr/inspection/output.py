@@ -17,11 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.output_files import ARRAYS_NAME, REPORT_NAME
 
 logger = logging.getLogger(__name__)
 
-REPORT_NAME = "sbr_report.json"  # lerobot_sbr.retrieval.REPORT_NAME (not imported: it pulls in torch)
-ARRAYS_NAME = "sbr_frames.npz"  # lerobot_sbr.retrieval.ARRAYS_NAME
 REQUIRED_ARRAYS = (
     "latents",
     "source",
