@@ -19,7 +19,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.search import NOT_RETRIEVED, SearchResult
+from lerobot_sbr.search import NOT_RETRIEVED, SearchResult, step_weights
 
 logger = logging.getLogger(__name__)
 
@@ -117,7 +117,7 @@ def select_by_resulting_states(
         if j < n:
             ahead[:-j] = expert_like[j:] & (episode_index[j:] == episode_index[:-j])
         step[ahead] = j - 1
-    weight = np.where(step == NOT_RETRIEVED, 0.0, gamma ** np.maximum(step, 0)).astype(np.float32)
+    weight = step_weights(step, gamma)
     return step, weight
 
 

@@ -100,6 +100,12 @@ class SearchResult:
         return int(self.retrieved.sum())
 
 
+def step_weights(step: np.ndarray, gamma: float) -> np.ndarray:
+    """SBR weight of each frame: γ^k for a frame retrieved at step k >= 0, 0 for any negative step."""
+    step = np.asarray(step)
+    return np.where(step >= 0, float(gamma) ** np.maximum(step, 0), 0.0).astype(np.float32)
+
+
 def nearest_distances(
     queries: torch.Tensor,
     references: torch.Tensor,
@@ -241,7 +247,7 @@ def backward_search(
         dist[new_t] = 0
         d = dist.double().cpu().numpy()
     timings["search_steps"] = time.perf_counter() - t1
-    weight = np.where(step == NOT_RETRIEVED, 0.0, config.gamma ** np.maximum(step, 0)).astype(np.float32)
+    weight = step_weights(step, config.gamma)
     logger.info("SBR search: radius %.4f, retrieved per step %s", radius, counts)
     return SearchResult(
         step=step,

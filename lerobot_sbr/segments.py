@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lerobot_sbr.search import NOT_RETRIEVED
+from lerobot_sbr.search import NOT_RETRIEVED, step_weights
 
 EXPERT_STEP = -1
 CONTEXT_STEP = -2
@@ -116,5 +116,5 @@ def segment_frame_labels(
     """
     frames = np.arange(segment.start, segment.end + 1)
     steps = np.array([step_by_frame.get(int(f), CONTEXT_STEP) for f in frames], dtype=np.int64)
-    weights = np.where(steps >= 0, float(gamma) ** np.maximum(steps, 0), 0.0).astype(np.float32)
+    weights = step_weights(steps, gamma)
     return frames, steps, weights
