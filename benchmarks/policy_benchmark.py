@@ -204,6 +204,7 @@ class BenchConfig:
     sweep_methods: list[str] = field(default_factory=lambda: ["bc_exp", "sbr_world_model"])
     run_sweep: bool = True
     work_dir: str = "outputs/policy_benchmark"
+    jobs: int = 1  # runs side by side; one core each (OMP_NUM_THREADS=1)
     # Extra retrieval methods, name -> retrieve flags, e.g. {"sbr_none_d0.9": ["--encoder", "none",
     # "--delta", "0.9"]}: the variants method.md invites (δ, K, γ, --search literal, ...).
     method_variants: dict[str, list[str]] = field(default_factory=dict)
@@ -394,6 +395,47 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
     return result
 
 
+def run_jobs(jobs, n_parallel, cfg, results_dir: Path, command: str, t0: float, notes: list[str]):
+    """Runs ``run_one`` for every job, ``n_parallel`` at a time, and rewrites the report after each one.
+
+    Returns the grid and sweep results in the jobs' order (not their completion order). A failed run is
+    reported and skipped so that the others still land; the exit status says so.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    from threading import Lock
+
+    done: dict[int, dict] = {}
+    lock = Lock()
+    failures: list[str] = []
+    # A sweep run with the grid's N_e is the grid's run (same folder): run it once, report it in both.
+    first: dict[tuple, int] = {}
+    for i, (_, a) in enumerate(jobs):
+        first.setdefault((a[1], a[2], a[3], a[6]), i)
+    owner = [first[(a[1], a[2], a[3], a[6])] for _, a in jobs]
+
+    def ordered(kind: str) -> list[dict]:
+        return [done[owner[i]] for i, (k, _) in enumerate(jobs) if k == kind and owner[i] in done]
+
+    def one(i: int) -> None:
+        try:
+            r = run_one(*jobs[i][1])
+        except RuntimeError as e:
+            with lock:
+                failures.append(str(e))
+            print(f"  run failed: {e}", flush=True)
+            return
+        with lock:
+            done[i] = r
+            grid, sweep = ordered("grid"), ordered("sweep")
+            write_report(cfg, grid, sweep, results_dir, command, time.time() - t0, notes)
+
+    with ThreadPoolExecutor(max_workers=max(1, n_parallel)) as pool:
+        list(pool.map(one, sorted(set(owner))))
+    if failures:
+        raise SystemExit(f"{len(failures)} run(s) failed; the report holds the others. First: {failures[0]}")
+    return ordered("grid"), ordered("sweep")
+
+
 # ----------------------------------------------------------------------------------------------- reporting
 def per_seed_means(results: list[dict], method: str, tasks: list[str]) -> list[float]:
     """Per training seed, the method's success averaged over the tasks (seeds that have every task)."""
@@ -499,11 +541,13 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
 
 def versions() -> dict:
     out = {"python": platform.python_version(), "platform": platform.platform()}
-    for mod in ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_sbr"):
+    from importlib.metadata import PackageNotFoundError, version
+
+    for mod in ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_policy_sbr"):
         try:
-            out[mod] = getattr(__import__(mod), "__version__", "?")
-        except Exception as e:  # noqa: BLE001
-            out[mod] = f"not importable ({type(e).__name__})"
+            out[mod] = version(mod)
+        except PackageNotFoundError:
+            out[mod] = "not installed"
     try:
         out["git_commit"] = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True
@@ -585,6 +629,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-steps", type=int)
     p.add_argument("--eval-episodes", type=int)
     p.add_argument("--no-sweep", action="store_true", help="Skip the N_e sweep.")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        help="Runs side by side (each retrieve/train/eval subprocess gets OMP_NUM_THREADS=1 unless set).",
+    )
     p.add_argument("--work-dir")
     p.add_argument("--results-dir", default=str(REPO / "benchmarks" / "results"))
     p.add_argument("--rerun", action="store_true", help="Repeat runs whose result.json exists.")
@@ -620,7 +669,7 @@ def main(argv: list[str] | None = None) -> int:
         stem.with_suffix(".json").write_text(json.dumps(rows, indent=2))
         return 0
     cfg = BenchConfig.load(args.config)
-    for key in ("tasks", "seeds", "methods", "train_steps", "eval_episodes", "work_dir"):
+    for key in ("tasks", "seeds", "methods", "train_steps", "eval_episodes", "work_dir", "jobs"):
         if getattr(args, key) is not None:
             setattr(cfg, key, getattr(args, key))
     if args.no_sweep:
@@ -633,44 +682,28 @@ def main(argv: list[str] | None = None) -> int:
         work = REPO / work
     command = shlex.join([sys.executable, *(sys.argv if argv is None else ["policy_benchmark.py", *argv])])
     t0 = time.time()
-    results: list[dict] = []
-    sweep: list[dict] = []
     # Seed-major order: a time box that cuts the run leaves complete seeds.
     data = {}
     for task in cfg.tasks:
         data[task] = make_data(cfg, task, work)[0]
+    jobs: list[tuple[str, tuple]] = []
     for seed in cfg.seeds:
         for task in cfg.tasks:
             for method in cfg.methods:
-                r = run_one(
-                    cfg,
-                    task,
-                    method,
-                    seed,
-                    data[task],
-                    repo_id(task, cfg.n_expert),
-                    cfg.n_expert,
-                    work,
-                    args.rerun,
-                )
-                results.append(r)
-                write_report(
-                    cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note
-                )
+                src = (data[task], repo_id(task, cfg.n_expert), cfg.n_expert)
+                jobs.append(("grid", (cfg, task, method, seed, *src, work, args.rerun)))
     if cfg.run_sweep and cfg.sweep_task:
         task = cfg.sweep_task
-        src = data.get(task) or make_data(cfg, task, work)[0]
-        for seed in cfg.seeds:
-            for n in cfg.sweep_n_expert:
-                if n == cfg.n_expert:
-                    root, rid = src, repo_id(task, cfg.n_expert)
-                else:
-                    root, rid = subset_experts(src, repo_id(task, cfg.n_expert), cfg.n_expert, n, work)
+        src_root = data.get(task) or make_data(cfg, task, work)[0]
+        for n in cfg.sweep_n_expert:
+            if n == cfg.n_expert:
+                root, rid = src_root, repo_id(task, cfg.n_expert)
+            else:
+                root, rid = subset_experts(src_root, repo_id(task, cfg.n_expert), cfg.n_expert, n, work)
+            for seed in cfg.seeds:
                 for method in cfg.sweep_methods:
-                    sweep.append(run_one(cfg, task, method, seed, root, rid, n, work, args.rerun))
-                    write_report(
-                        cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note
-                    )
+                    jobs.append(("sweep", (cfg, task, method, seed, root, rid, n, work, args.rerun)))
+    results, sweep = run_jobs(jobs, cfg.jobs, cfg, Path(args.results_dir), command, t0, args.note)
     write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note)
     return 0
 

@@ -82,3 +82,37 @@ def test_full_config_covers_the_issue_grid():
     assert cfg.tasks == ["pick-place-v3", "push-v3", "assembly-v3"]
     assert len(cfg.seeds) == 5 and set(cfg.methods) == set(pb.ALL_METHODS)
     assert cfg.sweep_n_expert == [5, 10, 20] and cfg.eval_episodes == 50
+
+
+def test_run_jobs_runs_each_folder_once_keeps_order_and_reports_failures(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun):
+        calls.append((task, method, seed, n_expert))
+        if method == "ilid" and seed == 1:
+            raise RuntimeError("command failed")
+        return {"task": task, "method": method, "seed": seed, "n_expert": n_expert, "success": 50.0}
+
+    monkeypatch.setattr(pb, "run_one", fake_run_one)
+    monkeypatch.setattr(pb, "write_report", lambda *a, **k: None)
+    cfg = pb.BenchConfig(tasks=["t"], seeds=[0, 1], methods=["bc_exp", "ilid"])
+    grid = [
+        ("grid", (cfg, "t", m, s, "root", "repo", 20, tmp_path, False)) for s in (0, 1) for m in cfg.methods
+    ]
+    sweep = [
+        ("sweep", (cfg, "t", "bc_exp", s, "root", "repo", n, tmp_path, False))
+        for n in (5, 20)
+        for s in (0, 1)
+    ]
+    with pytest.raises(SystemExit, match="1 run"):
+        pb.run_jobs(grid + sweep, 2, cfg, tmp_path, "cmd", 0.0, [])
+    assert sorted(calls) == sorted(set(calls)) and len(calls) == 6  # the N_e=20 sweep runs are the grid's
+    monkeypatch.setattr(pb, "run_one", lambda *a: {"method": a[2], "seed": a[3], "n_expert": a[6]})
+    results, swept = pb.run_jobs(grid + sweep, 2, cfg, tmp_path, "cmd", 0.0, [])
+    assert [(r["method"], r["seed"]) for r in results] == [
+        ("bc_exp", 0),
+        ("ilid", 0),
+        ("bc_exp", 1),
+        ("ilid", 1),
+    ]
+    assert [(r["n_expert"], r["seed"]) for r in swept] == [(5, 0), (5, 1), (20, 0), (20, 1)]
