@@ -682,27 +682,30 @@ def main(argv: list[str] | None = None) -> int:
         work = REPO / work
     command = shlex.join([sys.executable, *(sys.argv if argv is None else ["policy_benchmark.py", *argv])])
     t0 = time.time()
-    # Seed-major order: a time box that cuts the run leaves complete seeds.
     data = {}
     for task in cfg.tasks:
         data[task] = make_data(cfg, task, work)[0]
+    sweep_sources: list[tuple[int, Path, str]] = []
+    if cfg.run_sweep and cfg.sweep_task:
+        task = cfg.sweep_task
+        src_root = data.get(task) or make_data(cfg, task, work)[0]
+        for n in cfg.sweep_n_expert:
+            if n == cfg.n_expert:
+                sweep_sources.append((n, src_root, repo_id(task, cfg.n_expert)))
+            else:
+                sweep_sources.append(
+                    (n, *subset_experts(src_root, repo_id(task, cfg.n_expert), cfg.n_expert, n, work))
+                )
+    # Seed-major order over the grid and the sweep: a time box that cuts the run leaves complete seeds.
     jobs: list[tuple[str, tuple]] = []
     for seed in cfg.seeds:
         for task in cfg.tasks:
             for method in cfg.methods:
                 src = (data[task], repo_id(task, cfg.n_expert), cfg.n_expert)
                 jobs.append(("grid", (cfg, task, method, seed, *src, work, args.rerun)))
-    if cfg.run_sweep and cfg.sweep_task:
-        task = cfg.sweep_task
-        src_root = data.get(task) or make_data(cfg, task, work)[0]
-        for n in cfg.sweep_n_expert:
-            if n == cfg.n_expert:
-                root, rid = src_root, repo_id(task, cfg.n_expert)
-            else:
-                root, rid = subset_experts(src_root, repo_id(task, cfg.n_expert), cfg.n_expert, n, work)
-            for seed in cfg.seeds:
-                for method in cfg.sweep_methods:
-                    jobs.append(("sweep", (cfg, task, method, seed, root, rid, n, work, args.rerun)))
+        for n, root, rid in sweep_sources:
+            for method in cfg.sweep_methods:
+                jobs.append(("sweep", (cfg, cfg.sweep_task, method, seed, root, rid, n, work, args.rerun)))
     results, sweep = run_jobs(jobs, cfg.jobs, cfg, Path(args.results_dir), command, t0, args.note)
     write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note)
     return 0

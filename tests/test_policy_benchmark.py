@@ -101,8 +101,8 @@ def test_run_jobs_runs_each_folder_once_keeps_order_and_reports_failures(tmp_pat
     ]
     sweep = [
         ("sweep", (cfg, "t", "bc_exp", s, "root", "repo", n, tmp_path, False))
-        for n in (5, 20)
         for s in (0, 1)
+        for n in (5, 20)
     ]
     with pytest.raises(SystemExit, match="1 run"):
         pb.run_jobs(grid + sweep, 2, cfg, tmp_path, "cmd", 0.0, [])
@@ -115,4 +115,4 @@ def test_run_jobs_runs_each_folder_once_keeps_order_and_reports_failures(tmp_pat
         ("bc_exp", 1),
         ("ilid", 1),
     ]
-    assert [(r["n_expert"], r["seed"]) for r in swept] == [(5, 0), (5, 1), (20, 0), (20, 1)]
+    assert [(r["n_expert"], r["seed"]) for r in swept] == [(5, 0), (20, 0), (5, 1), (20, 1)]
