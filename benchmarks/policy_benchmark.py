@@ -267,9 +267,9 @@ def repo_id(task: str, n_expert: int) -> str:
     return f"lerobot_sbr/bench_{task}_e{n_expert}"
 
 
-def make_data(cfg: BenchConfig, task: str, work: Path) -> tuple[Path, float]:
+def make_data(cfg: BenchConfig, task: str, work: Path, generate: bool = True) -> tuple[Path, float]:
     root = work / "data" / f"{task}_e{cfg.n_expert}_i{cfg.n_imperfect}_s{cfg.data_seed}"
-    if (root / "meta" / "metaworld_labels.json").exists():
+    if not generate or (root / "meta" / "metaworld_labels.json").exists():
         return root, 0.0
     cmd = [str(BIN / "lerobot-sbr"), "make-dataset", "metaworld", "--task", task]
     cmd += ["--n-expert", str(cfg.n_expert), "--n-imperfect", str(cfg.n_imperfect)]
@@ -359,8 +359,12 @@ def evaluate(cfg, ckpt, task, run_dir) -> tuple[float, float]:
     return float(data["overall"]["pc_success"]), seconds
 
 
+def run_dir_of(work: Path, task: str, method: str, seed: int, n_expert: int) -> Path:
+    return work / "runs" / f"{task}_e{n_expert}" / method / f"seed{seed}"
+
+
 def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) -> dict:
-    run_dir = work / "runs" / f"{task}_e{n_expert}" / method / f"seed{seed}"
+    run_dir = run_dir_of(work, task, method, seed, n_expert)
     result_file = run_dir / "result.json"
     if result_file.exists() and not rerun:
         return json.loads(result_file.read_text())
@@ -637,6 +641,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work-dir")
     p.add_argument("--results-dir", default=str(REPO / "benchmarks" / "results"))
     p.add_argument("--rerun", action="store_true", help="Repeat runs whose result.json exists.")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="Run nothing: write the report from the grid's finished runs (those with a result.json).",
+    )
     p.add_argument("--note", action="append", default=[], help="Line added to the report's notes.")
     p.add_argument(
         "--diagnose",
@@ -684,13 +693,13 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     data = {}
     for task in cfg.tasks:
-        data[task] = make_data(cfg, task, work)[0]
+        data[task] = make_data(cfg, task, work, generate=not args.report_only)[0]
     sweep_sources: list[tuple[int, Path, str]] = []
     if cfg.run_sweep and cfg.sweep_task:
         task = cfg.sweep_task
-        src_root = data.get(task) or make_data(cfg, task, work)[0]
+        src_root = data.get(task) or make_data(cfg, task, work, generate=not args.report_only)[0]
         for n in cfg.sweep_n_expert:
-            if n == cfg.n_expert:
+            if n == cfg.n_expert or args.report_only:
                 sweep_sources.append((n, src_root, repo_id(task, cfg.n_expert)))
             else:
                 sweep_sources.append(
@@ -706,6 +715,12 @@ def main(argv: list[str] | None = None) -> int:
         for n, root, rid in sweep_sources:
             for method in cfg.sweep_methods:
                 jobs.append(("sweep", (cfg, cfg.sweep_task, method, seed, root, rid, n, work, args.rerun)))
+    if args.report_only:
+        # a, the job's arguments: (cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun)
+        jobs = [
+            (k, a) for k, a in jobs if (run_dir_of(work, a[1], a[2], a[3], a[6]) / "result.json").exists()
+        ]
+        print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)
     results, sweep = run_jobs(jobs, cfg.jobs, cfg, Path(args.results_dir), command, t0, args.note)
     write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note)
     return 0

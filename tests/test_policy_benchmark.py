@@ -1,6 +1,7 @@
 """Fast checks of the policy benchmark's pure functions (no training, no simulator)."""
 
 import importlib.util
+import json
 import math
 import sys
 from pathlib import Path
@@ -116,3 +117,19 @@ def test_run_jobs_runs_each_folder_once_keeps_order_and_reports_failures(tmp_pat
         ("ilid", 1),
     ]
     assert [(r["n_expert"], r["seed"]) for r in swept] == [(5, 0), (20, 0), (5, 1), (20, 1)]
+
+
+def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(pb, "run_cmd", lambda *a, **k: pytest.fail("--report-only ran a command"))
+    work, out = tmp_path / "work", tmp_path / "results"
+    for method, success in (("bc_exp", 40.0), ("sbr_world_model", 65.0)):
+        run = pb.run_dir_of(work, "push-v3", method, 0, 20)
+        run.mkdir(parents=True)
+        result = {"task": "push-v3", "method": method, "seed": 0, "n_expert": 20, "success": success}
+        (run / "result.json").write_text(json.dumps({**result, "retrieve_s": 0, "train_s": 1, "eval_s": 1}))
+    argv = ["--tasks", "push-v3", "--seeds", "0", "1", "--methods", "bc_exp", "sbr_world_model", "ilid"]
+    argv += ["--work-dir", str(work), "--results-dir", str(out), "--report-only"]
+    assert pb.main(argv) == 0
+    report = (out / "policy_benchmark_state.md").read_text()
+    assert "| BC-exp | 40.0 |" in report and "| SBR (world model) | 65.0 |" in report
+    assert "| ILID-style |" not in report  # no finished run, no row
