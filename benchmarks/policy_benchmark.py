@@ -561,7 +561,9 @@ def versions() -> dict:
     return out
 
 
-def write_report(cfg, results, sweep, results_dir: Path, command: str, wall: float, notes: list[str]) -> None:
+def write_report(
+    cfg, results, sweep, results_dir: Path, command: str, wall: float, notes: list[str], echo: bool = False
+) -> None:
     results_dir.mkdir(parents=True, exist_ok=True)
     tasks = [t for t in cfg.tasks if any(r["task"] == t for r in results)]
     methods = [m for m in cfg.methods if any(r["method"] == m for r in results)]
@@ -610,6 +612,22 @@ def write_report(cfg, results, sweep, results_dir: Path, command: str, wall: flo
                 for n in cfg.sweep_n_expert
             ]
             lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+        for m in sweep_methods:
+            if not any("retrieval" in r for r in sweep if r["method"] == m):
+                continue
+            cells = []
+            for n in cfg.sweep_n_expert:
+                q = [
+                    r["retrieval"]
+                    for r in sweep
+                    if r["method"] == m and r["n_expert"] == n and "retrieval" in r
+                ]
+                prec = [x["precision"] for x in q if not math.isnan(x["precision"])]
+                cells.append(
+                    f"{fmt_mean_se([x['retrieved_frames'] for x in q], 0)} frames, precision "
+                    f"{fmt_mean_se(prec, 2) if prec else 'n/a'}"
+                )
+            lines.append(f"| {LABELS[m]}: retrieved | " + " | ".join(cells) + " |")
         lines.append("")
     lines += ["## Time per run (seconds, wall, this machine)", "", *timing_table(results + sweep), ""]
     lines += [f"Total wall time of this invocation: {wall:.0f} s.", ""]
@@ -621,7 +639,8 @@ def write_report(cfg, results, sweep, results_dir: Path, command: str, wall: flo
     (results_dir / f"{stem}.md").write_text("\n".join(lines))
     raw = {"config": cfg.__dict__, "command": command, "versions": v, "results": results, "sweep": sweep}
     (results_dir / f"{stem}.json").write_text(json.dumps(raw, indent=2, default=str))
-    print("\n".join(lines))
+    if echo:
+        print("\n".join(lines))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -722,7 +741,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
         print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)
     results, sweep = run_jobs(jobs, cfg.jobs, cfg, Path(args.results_dir), command, t0, args.note)
-    write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note)
+    write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note, echo=True)
     return 0
 
 
