@@ -133,3 +133,9 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
     report = (out / "policy_benchmark_state.md").read_text()
     assert "| BC-exp | 40.0 |" in report and "| SBR (world model) | 65.0 |" in report
     assert "| ILID-style |" not in report  # no finished run, no row
+
+
+@pytest.mark.parametrize("name", ["state_tiny", "state_small", "state_cpu", "state_full", "image_full"])
+def test_every_benchmark_config_loads(name):
+    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / f"{name}.json"))
+    assert cfg.name == name and cfg.tasks and cfg.seeds and cfg.jobs >= 1
