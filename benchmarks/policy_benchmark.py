@@ -399,6 +399,12 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
     return result
 
 
+def run_key(job_args: tuple) -> tuple:
+    """(task, method, seed, n_expert) of ``run_one``'s arguments: what names a run and its folder."""
+    _, task, method, seed, _, _, n_expert, _, _ = job_args
+    return task, method, seed, n_expert
+
+
 def run_jobs(jobs, n_parallel, cfg, results_dir: Path, command: str, t0: float, notes: list[str]):
     """Runs ``run_one`` for every job, ``n_parallel`` at a time, and rewrites the report after each one.
 
@@ -414,8 +420,8 @@ def run_jobs(jobs, n_parallel, cfg, results_dir: Path, command: str, t0: float, 
     # A sweep run with the grid's N_e is the grid's run (same folder): run it once, report it in both.
     first: dict[tuple, int] = {}
     for i, (_, a) in enumerate(jobs):
-        first.setdefault((a[1], a[2], a[3], a[6]), i)
-    owner = [first[(a[1], a[2], a[3], a[6])] for _, a in jobs]
+        first.setdefault(run_key(a), i)
+    owner = [first[run_key(a)] for _, a in jobs]
 
     def ordered(kind: str) -> list[dict]:
         return [done[owner[i]] for i, (k, _) in enumerate(jobs) if k == kind and owner[i] in done]
@@ -474,6 +480,11 @@ def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> 
     return lines
 
 
+def defined_precisions(retrievals: list[dict]) -> list[float]:
+    """The runs' precisions, leaving out runs that retrieved nothing (precision NaN)."""
+    return [x["precision"] for x in retrievals if not math.isnan(x["precision"])]
+
+
 def retrieval_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
     lines = [
         "| task | method | retrieved frames | output frames | precision | recall "
@@ -486,7 +497,7 @@ def retrieval_table(results: list[dict], tasks: list[str], methods: list[str]) -
             if not rs:
                 continue
             q = [r["retrieval"] for r in rs]
-            prec = [x["precision"] for x in q if not math.isnan(x["precision"])]
+            prec = defined_precisions(q)
             lines.append(
                 f"| {t} | {LABELS[m]} | {fmt_mean_se([x['retrieved_frames'] for x in q], 0)} | "
                 f"{fmt_mean_se([x['output_frames'] for x in q], 0)} | "
@@ -622,7 +633,7 @@ def write_report(
                     for r in sweep
                     if r["method"] == m and r["n_expert"] == n and "retrieval" in r
                 ]
-                prec = [x["precision"] for x in q if not math.isnan(x["precision"])]
+                prec = defined_precisions(q)
                 cells.append(
                     f"{fmt_mean_se([x['retrieved_frames'] for x in q], 0)} frames, precision "
                     f"{fmt_mean_se(prec, 2) if prec else 'n/a'}"
@@ -735,10 +746,7 @@ def main(argv: list[str] | None = None) -> int:
             for method in cfg.sweep_methods:
                 jobs.append(("sweep", (cfg, cfg.sweep_task, method, seed, root, rid, n, work, args.rerun)))
     if args.report_only:
-        # a, the job's arguments: (cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun)
-        jobs = [
-            (k, a) for k, a in jobs if (run_dir_of(work, a[1], a[2], a[3], a[6]) / "result.json").exists()
-        ]
+        jobs = [(k, a) for k, a in jobs if (run_dir_of(work, *run_key(a)) / "result.json").exists()]
         print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)
     results, sweep = run_jobs(jobs, cfg.jobs, cfg, Path(args.results_dir), command, t0, args.note)
     write_report(cfg, results, sweep, Path(args.results_dir), command, time.time() - t0, args.note, echo=True)
