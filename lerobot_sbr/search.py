@@ -146,6 +146,30 @@ def nearest_distances(
     return out
 
 
+def distance_noise(expert: torch.Tensor, imperfect: torch.Tensor, d_max: float) -> float:
+    """Largest distance difference that rounding alone can produce in :func:`nearest_distances`.
+
+    The kernel computes d² = ‖q‖² - 2 q·r + ‖r‖² in the search dtype, so each d² carries an error of a few
+    ulps of (‖q‖ + ‖r‖)² ≤ (2R)², R the largest (centred) norm, i.e. about eps·4R²/(2d) in d; the final sqrt
+    adds an ulp of d. Any span of distances below 8 such units (a margin over the 1-2 ulps seen across ATen
+    and BLAS kernels) is rounding noise, not information. The bound is relative, so latents scaled by any
+    factor keep the same verdict.
+
+    Args:
+        expert: Centred expert embeddings, shape (N_e, D).
+        imperfect: Centred imperfect embeddings, shape (N_o, D).
+        d_max: Largest nearest-expert distance of an imperfect frame.
+
+    Returns:
+        The tolerance in distance units (0 when every distance is 0).
+    """
+    if d_max <= 0:
+        return 0.0
+    eps = torch.finfo(expert.dtype).eps
+    norm = max(float(expert.norm(dim=1).max()), float(imperfect.norm(dim=1).max()))
+    return 8 * eps * (d_max + 2 * norm * norm / d_max)
+
+
 def predecessor_valid(episode_index: np.ndarray) -> np.ndarray:
     """True for frames whose previous row is the previous frame of the same episode (``t - 1 >= 0``)."""
     episode_index = np.asarray(episode_index)
@@ -207,7 +231,7 @@ def backward_search(
     timings["expert_pass"] = time.perf_counter() - t0
     d = dist.double().cpu().numpy()
     d_min, d_max = float(d.min()), float(d.max())
-    if not d_max > d_min:
+    if d_max - d_min <= distance_noise(z_e, z_o, d_max):
         raise SBRError(
             "Every imperfect frame is equally far from the expert set, so F is undefined; "
             "the states (or the embedding) carry no information to search with."

@@ -272,6 +272,34 @@ def test_bad_inputs_raise():
         backward_search(CHAIN_EXPERT, CHAIN, np.zeros(9, int), cfg)
 
 
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_spread_within_rounding_raises_and_a_tiny_real_spread_works(dtype, scale):
+    # Below the line: distances equal up to rounding (a few ulps apart), at any scale.
+    eps = float(np.finfo(dtype).eps)
+    angles = np.linspace(0, 2 * np.pi, 7, endpoint=False)
+    circle = np.stack([np.cos(angles), np.sin(angles)], 1) * (1 + 2 * eps * (np.arange(7) % 2))[:, None]
+    cfg = SearchConfig(delta=0.95, k=3, dtype=dtype)
+    with pytest.raises(SBRError, match="equally far"):
+        backward_search(np.zeros((1, 2)), circle * scale, np.zeros(7, int), cfg)
+    # Above it: a relative spread of 1e-3 (far above rounding, far below any real data's) is information.
+    tiny = column(1 + 1e-3 * np.arange(10, 0, -1) / 10)
+    result = backward_search(CHAIN_EXPERT * scale, tiny * scale, np.zeros(10, int), cfg)
+    assert result.d_min == pytest.approx(scale * (1 + 1e-4), rel=1e-5)
+    assert result.d_max == pytest.approx(scale * (1 + 1e-3), rel=1e-5)
+    # Same chain as the worked example, squeezed: frames 9 (F = 1) and 8 (F = 8/9 < δ) as there.
+    assert result.expert_like.tolist() == [False] * 9 + [True]
+    assert result.step[8] == 0
+
+
+def test_scaled_latents_give_the_worked_example():
+    for scale in (1e-3, 1e3):
+        config = SearchConfig(delta=0.95, k=3, mode="trace")  # float32
+        result = backward_search(CHAIN_EXPERT * scale, CHAIN * scale, np.zeros(10, int), config)
+        assert result.step.tolist() == [-1, -1, -1, -1, 2, 2, 1, 1, 0, -1]
+        assert result.radius == pytest.approx(1.45 * scale, rel=1e-5)
+
+
 # --------------------------------------------------------------------------------------------------
 # Brute force
 # --------------------------------------------------------------------------------------------------
