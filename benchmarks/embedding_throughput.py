@@ -39,11 +39,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    from lerobot_sbr.camera_frames import iter_episode_frames
-    from lerobot_sbr.dataset_io import load_lerobot_dataset, read_source
-    from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
-    from lerobot_sbr.r3m import load_r3m
-    from lerobot_sbr.toy_dataset import ToyReachConfig, write_toy_reach_dataset
+    from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_arrays
+    from lerobot_sbr.datasets.camera_frames import iter_episode_frames
+    from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
+    from lerobot_sbr.frozen_encoders import load_r3m
+    from lerobot_sbr.sim.toy_reach import ToyReachConfig, write_toy_reach_dataset
 
     work = Path(tempfile.mkdtemp(prefix="sbr_embed_bench_"))
     try:

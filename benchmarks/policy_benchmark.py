@@ -159,7 +159,7 @@ def delta_sweep(
 ) -> list[dict]:
     """Re-runs the backward search on a retrieve run's saved latents (``sbr_frames.npz``) for other δ and
     search modes, and scores each against the labels. No world-model training: milliseconds per setting."""
-    from lerobot_sbr.search import SearchConfig, backward_search
+    from lerobot_sbr.engine.search import SearchConfig, backward_search
 
     z = np.load(frames_npz)
     rows = z["imperfect_rows"]

@@ -2,7 +2,7 @@
 
 For every (|D_o|, |D_e|) pair of the grid a fresh worker process generates synthetic latent trajectories
 (latent dim 32), times one exact nearest-expert pass (``nearest_distances(z_o, z_e)`` alone), then runs
-:func:`lerobot_sbr.search.backward_search` for each K. The script prints one markdown table with, per
+:func:`lerobot_sbr.engine.search.backward_search` for each K. The script prints one markdown table with, per
 configuration, the frames retrieved, the search time, the ratio search / one pass next to the ratio the cost
 model predicts (the search computes |D_o| x (|D_e| + |D_u|) distances, so 1 + |D_u| / |D_e|), and the peak
 resident-set growth of each call next to the largest distance block (query_chunk x reference_chunk floats)
@@ -378,7 +378,7 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     """
     import torch
 
-    from lerobot_sbr.search import SearchConfig, backward_search, nearest_distances
+    from lerobot_sbr.engine.search import SearchConfig, backward_search, nearest_distances
 
     torch.set_num_threads(spec.threads)
     t0 = time.perf_counter()
@@ -595,7 +595,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         Process exit status.
     """
-    from lerobot_sbr.search import SearchConfig
+    from lerobot_sbr.engine.search import SearchConfig
 
     defaults = SearchConfig()
     parser = argparse.ArgumentParser(
@@ -667,7 +667,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     element = 4 if args.dtype == "float32" else 8
     cuda = args.device.startswith("cuda")
 
-    print("## Backward search scaling (lerobot_sbr.search.backward_search)\n")
+    print("## Backward search scaling (lerobot_sbr.engine.search.backward_search)\n")
     for line in machine_description(args.threads, args.device):
         print(line)
     print(

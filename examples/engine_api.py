@@ -5,10 +5,10 @@ Run: python examples/engine_api.py
 
 import numpy as np
 
-from lerobot_sbr.search import SearchConfig, backward_search
-from lerobot_sbr.segments import group_segments
-from lerobot_sbr.standardize import BlockStandardizer, standardize_actions
-from lerobot_sbr.world_model_training import WorldModelConfig, embed
+from lerobot_sbr.engine.search import SearchConfig, backward_search
+from lerobot_sbr.engine.segments import group_segments
+from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
+from lerobot_sbr.engine.world_model_training import WorldModelConfig, embed
 
 
 def main() -> None:

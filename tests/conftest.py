@@ -25,7 +25,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from lerobot_sbr.toy_dataset import TASK, ToyReachConfig, generate_episode, toy_features  # noqa: E402
+from lerobot_sbr.sim.toy_reach import TASK, ToyReachConfig, generate_episode, toy_features  # noqa: E402
 
 VENV_BIN = Path(sys.executable).parent
 TOY_REPO_ID = "lerobot_sbr/toy_reach"
@@ -147,7 +147,7 @@ def toy_episodes(kinds: list[str], length: int = 30, seed: int = 0) -> list[dict
 
 
 def _toy(tmp_path_factory, name: str, config: ToyReachConfig, repo_id: str = TOY_REPO_ID) -> Toy:
-    from lerobot_sbr.toy_dataset import write_toy_reach_dataset
+    from lerobot_sbr.sim.toy_reach import write_toy_reach_dataset
 
     root = write_toy_reach_dataset(tmp_path_factory.mktemp(name) / "toy", config, repo_id=repo_id)
     return Toy(repo_id, root, tree_hashes(root))

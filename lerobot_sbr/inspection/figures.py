@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.constants import LATENT_MAP_FIGURE, SIMILARITY_FIGURE
 from lerobot_sbr.inspection.latent_map import latent_map
 from lerobot_sbr.inspection.output import (
     EXPERT,
@@ -36,8 +37,6 @@ from lerobot_sbr.inspection.output import (
 
 logger = logging.getLogger(__name__)
 
-SIMILARITY_FIGURE = "sbr_similarity.png"
-LATENT_MAP_FIGURE = "sbr_latent_map.png"
 DPI = 120
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.output_files import ARRAYS_NAME, REPORT_NAME
 
 logger = logging.getLogger(__name__)
 
@@ -367,9 +367,9 @@ def load_source_datasets(
         expert_root: Where a separate expert dataset is now, if it moved.
 
     Returns:
-        ``SourceData`` (see ``lerobot_sbr.dataset_io``) by source id (0 main, 1 expert dataset).
+        ``SourceData`` (see ``lerobot_sbr.datasets.reading``) by source id (0 main, 1 expert dataset).
     """
-    from lerobot_sbr.dataset_io import load_lerobot_dataset, read_source
+    from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 
     entries = [(MAIN_SOURCE, output.report["source"], source_root, "--source-root")]
     if output.report.get("expert_source"):

@@ -490,7 +490,7 @@ class _Logger:
         """Logs one episode on its own timelines; returns the number of camera images logged."""
         import rerun as rr
 
-        from lerobot_sbr.camera_frames import decode_episode_frames
+        from lerobot_sbr.datasets.camera_frames import decode_episode_frames
 
         rec, table = self.rec, self.table
         data = self.sources[view.source]

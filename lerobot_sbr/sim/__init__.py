@@ -1,5 +1,7 @@
-"""Simulated benchmarks for lerobot-sbr (optional extra ``.[sim]``: metaworld 3.1.1, mujoco 3.3.0).
+"""Generated datasets and simulated benchmarks (MetaWorld needs ``.[sim]``: metaworld 3.1.1, mujoco 3.3.0).
 
+- :mod:`lerobot_sbr.sim.toy_reach`: the embedded toy-reach dataset (a 2-D point arm; no simulator needed).
+- :mod:`lerobot_sbr.sim.command`: ``lerobot-sbr make-dataset toy-reach|metaworld``.
 - :mod:`lerobot_sbr.sim.metaworld_sim`: MetaWorld tasks with seeded, deterministic resets, the scripted
   experts and a fast off-screen renderer (no shadows, reflections or MSAA).
 - :mod:`lerobot_sbr.sim.metaworld_data`: the mixed-quality dataset generator behind

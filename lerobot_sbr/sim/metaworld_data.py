@@ -406,7 +406,7 @@ def write_metaworld_dataset(
     """
     from lerobot.datasets import LeRobotDataset
 
-    from lerobot_sbr.output_writer import atomic_output
+    from lerobot_sbr.datasets.writing import atomic_output
 
     config = config or MetaWorldDataConfig()
     config.validate()
@@ -477,7 +477,7 @@ def ensure_metaworld_dataset(
 ) -> Path:
     """Returns ``out``, generating the dataset there first if it is missing or was made with another config.
 
-    For an embedded default dataset (as :func:`lerobot_sbr.toy_dataset.ensure_toy_dataset`).
+    For an embedded default dataset (as :func:`lerobot_sbr.sim.toy_reach.ensure_toy_dataset`).
     """
     out = Path(out)
     config = config or MetaWorldDataConfig()

@@ -13,8 +13,9 @@ from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTr
 from lerobot.optim import AdamWConfig
 from lerobot.utils.constants import ACTION
 
-# The per-frame weight column that `lerobot-sbr retrieve` writes (lerobot_sbr.output_writer.WEIGHT_KEY).
-SBR_WEIGHT_KEY = "sbr.weight"
+from lerobot_sbr.constants import WEIGHT_KEY
+
+SBR_WEIGHT_KEY = WEIGHT_KEY  # the output column the policy weights its loss by
 
 VISION_BACKBONES = ("baku_resnet18", "r3m18", "r3m34", "r3m50")
 ACTION_HEADS = ("mlp", "gmm")
@@ -50,7 +51,7 @@ class BakuSbrConfig(PreTrainedConfig):
         temporal_ensemble_coeff: ``m`` of the ensembling weights ``exp(-m i)`` (``i = 0`` the oldest
             prediction of the current step); ``None`` executes chunks as predicted.
         vision_backbone: ``baku_resnet18`` (BAKU's encoder, trained from scratch) or an R3M variant
-            (``r3m18``, ``r3m34``, ``r3m50``, loaded with :func:`lerobot_sbr.r3m.load_r3m`).
+            (``r3m18``, ``r3m34``, ``r3m50``, loaded with :func:`lerobot_sbr.frozen_encoders.load_r3m`).
         r3m_weights: Local file or hub repo id of the R3M weights (None: the variant's default repo).
         freeze_vision_backbone: Keep R3M frozen (eval mode, no gradients); False fine-tunes it.
         resnet_stages: Residual stages of the BAKU ResNet-18 kept (1 to 4; BAKU cuts after the second).

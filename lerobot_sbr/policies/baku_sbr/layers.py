@@ -11,8 +11,8 @@ import torch.nn.functional as F  # noqa: N812
 import torchvision
 from torch import Tensor, nn
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+from lerobot_sbr.frozen_encoders import imagenet_stats
+
 RESNET18_STAGE_CHANNELS = (64, 128, 256, 512)
 
 
@@ -129,8 +129,9 @@ class BakuResNetEncoder(nn.Module):
         out_channels = RESNET18_STAGE_CHANNELS[stages - 1]
         self.pool = SpatialSoftmax(out_channels, num_keypoints)
         self.proj = nn.Linear(2 * num_keypoints, token_dim)
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        mean, std = imagenet_stats()
+        self.register_buffer("mean", mean, persistent=False)
+        self.register_buffer("std", std, persistent=False)
 
     def forward(self, images: Tensor, film_cond: Tensor | None = None) -> Tensor:
         """Tokens ``(N, token_dim)`` of RGB images ``(N, 3, H, W)`` in [0, 1].
@@ -150,7 +151,7 @@ class BakuResNetEncoder(nn.Module):
 
 
 class R3MImageEncoder(nn.Module):
-    """An R3M ResNet (``lerobot_sbr.r3m``), frozen or fine-tuned, with a projection to ``token_dim``.
+    """An R3M ResNet (:mod:`lerobot_sbr.frozen_encoders`), frozen or fine-tuned, projected to ``token_dim``.
 
     Args:
         variant: ``r3m18``, ``r3m34`` or ``r3m50``.
@@ -163,7 +164,7 @@ class R3MImageEncoder(nn.Module):
 
     def __init__(self, variant: str, weights: str | None, token_dim: int, freeze: bool, load_weights: bool):
         super().__init__()
-        from lerobot_sbr import r3m
+        from lerobot_sbr import frozen_encoders as r3m
 
         if load_weights:
             self.r3m = r3m.load_r3m(variant, weights)

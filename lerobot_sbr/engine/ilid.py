@@ -18,8 +18,9 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from lerobot_sbr.constants import NOT_RETRIEVED
+from lerobot_sbr.engine.search import SearchResult, step_weights
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.search import NOT_RETRIEVED, SearchResult, step_weights
 
 logger = logging.getLogger(__name__)
 

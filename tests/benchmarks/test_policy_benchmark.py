@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-_PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "policy_benchmark.py"
+_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "policy_benchmark.py"
 _spec = importlib.util.spec_from_file_location("policy_benchmark", _PATH)
 pb = importlib.util.module_from_spec(_spec)
 sys.modules["policy_benchmark"] = pb  # dataclasses look the module up

@@ -7,10 +7,10 @@ import pytest
 import torch
 import torchvision
 
-import lerobot_sbr.image_features as image_features
-from lerobot_sbr.dataset_io import load_lerobot_dataset, read_source
+import lerobot_sbr.datasets.camera_features as image_features
+from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_arrays
+from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
 
 EPISODES = 3
 LENGTH = 12

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_sbr.image_features import ImageFeatureOptions
-from lerobot_sbr.retrieval import RetrieveOptions, run_retrieve
-from lerobot_sbr.world_model_training import WorldModelConfig
+from lerobot_sbr.datasets.camera_features import ImageFeatureOptions
+from lerobot_sbr.engine.world_model_training import WorldModelConfig
+from lerobot_sbr.retrieve.pipeline import RetrieveOptions, run_retrieve
 
 N_EXPERT, N_RECOVERY, N_RANDOM = 4, 4, 4
 SIZE = 32

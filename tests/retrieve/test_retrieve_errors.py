@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import Toy, leftovers, toy_episodes, tree_hashes, write_dataset
 
-from lerobot_sbr.toy_dataset import TASK, toy_features
+from lerobot_sbr.sim.toy_reach import TASK, toy_features
 
 CAMERA = "observation.images.top"
 

@@ -12,22 +12,22 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_sbr import __version__
-from lerobot_sbr.dataset_io import (
+from lerobot_sbr.constants import ARRAYS_NAME, EXPERT_STEP, REPORT_NAME
+from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_arrays
+from lerobot_sbr.datasets.reading import (
     check_same_features,
     load_lerobot_dataset,
     read_source,
     select_expert_episodes,
 )
+from lerobot_sbr.datasets.writing import OutputEpisode, atomic_output, write_dataset
+from lerobot_sbr.engine.ilid import IlidConfig, ilid_select
+from lerobot_sbr.engine.search import SearchConfig, SearchResult, backward_search
+from lerobot_sbr.engine.segments import Segment, group_segments, segment_frame_labels
+from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
+from lerobot_sbr.engine.world_model_training import WorldModelConfig, embed
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.ilid import IlidConfig, ilid_select
-from lerobot_sbr.image_features import ImageFeatureOptions, camera_arrays
 from lerobot_sbr.inspection.figures import write_report_figures
-from lerobot_sbr.output_files import ARRAYS_NAME, REPORT_NAME
-from lerobot_sbr.output_writer import OutputEpisode, atomic_output, write_dataset
-from lerobot_sbr.search import SearchConfig, SearchResult, backward_search
-from lerobot_sbr.segments import EXPERT_STEP, Segment, group_segments, segment_frame_labels
-from lerobot_sbr.standardize import BlockStandardizer, standardize_actions
-from lerobot_sbr.world_model_training import WorldModelConfig, embed
 
 logger = logging.getLogger(__name__)
 

@@ -13,11 +13,11 @@ import torch
 from torch.nn import functional as F  # noqa: N812
 from tqdm.auto import tqdm
 
-from lerobot_sbr.camera_frames import camera_keys, iter_episode_frames
-from lerobot_sbr.dataset_io import SourceData
+from lerobot_sbr.datasets.camera_frames import camera_keys, iter_episode_frames
+from lerobot_sbr.datasets.feature_cache import FeatureCache, cache_key, default_cache_dir
+from lerobot_sbr.datasets.reading import SourceData
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.feature_cache import FeatureCache, cache_key, default_cache_dir
-from lerobot_sbr.r3m import file_sha256, load_imagenet_resnet18, load_r3m, resolve_r3m_weights
+from lerobot_sbr.frozen_encoders import file_sha256, load_imagenet_resnet18, load_r3m, resolve_r3m_weights
 
 logger = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ def _weights_identity(kind: str, options: ImageFeatureOptions) -> tuple[str, Pat
     if kind == "scratch":
         return f"scratch-{options.scratch_size}", None
     if kind == "resnet18":
-        from lerobot_sbr.r3m import RESNET18_IMAGENET_FILE
+        from lerobot_sbr.frozen_encoders import RESNET18_IMAGENET_FILE
 
         path = Path(
             options.resnet_weights or Path(torch.hub.get_dir()) / "checkpoints" / RESNET18_IMAGENET_FILE

@@ -10,11 +10,11 @@ from typing import Literal
 import numpy as np
 import torch
 
+from lerobot_sbr.constants import NOT_RETRIEVED
 from lerobot_sbr.errors import SBRError
 
 SearchMode = Literal["literal", "trace"]
 SEARCH_MODES: tuple[str, ...] = ("literal", "trace")
-NOT_RETRIEVED = -1
 
 logger = logging.getLogger(__name__)
 

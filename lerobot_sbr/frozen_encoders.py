@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 import torchvision
+from lerobot.utils.constants import IMAGENET_STATS
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
 
@@ -26,8 +27,6 @@ logger = logging.getLogger(__name__)
 R3M_VARIANTS = {"r3m18": ("resnet18", 512), "r3m34": ("resnet34", 512), "r3m50": ("resnet50", 2048)}
 R3M_HUB_REPOS = {"r3m18": "surajnair/r3m-18", "r3m34": "surajnair/r3m-34", "r3m50": "surajnair/r3m-50"}
 HUB_WEIGHTS_FILE = "pytorch_model.bin"
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 INPUT_SIZE = 224
 RESNET18_IMAGENET_FILE = "resnet18-f37072fd.pth"
 
@@ -35,6 +34,14 @@ _NO_WEIGHTS_FIX = (
     "Pass a local weights file with --r3m-weights PATH, or use --image-features scratch (a small encoder "
     "trained with the world model, fully offline) or --image-features none (no camera features)."
 )
+
+
+def imagenet_stats() -> tuple[torch.Tensor, torch.Tensor]:
+    """LeRobot's ``IMAGENET_STATS`` as mean and std tensors of shape (1, 3, 1, 1)."""
+    return (
+        torch.tensor(IMAGENET_STATS["mean"]).view(1, 3, 1, 1),
+        torch.tensor(IMAGENET_STATS["std"]).view(1, 3, 1, 1),
+    )
 
 
 class FrozenImageEncoder(nn.Module):
@@ -52,8 +59,9 @@ class FrozenImageEncoder(nn.Module):
         self.convnet.fc = nn.Identity()
         self.out_dim = out_dim
         self.input_size = input_size
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        mean, std = imagenet_stats()
+        self.register_buffer("mean", mean, persistent=False)
+        self.register_buffer("std", std, persistent=False)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Features of RGB frames ``(B, 3, H, W)`` with values in [0, 255]; returns ``(B, out_dim)``."""

@@ -5,8 +5,8 @@ import json
 import numpy as np
 from conftest import FAST_ARGS, run_cli
 
-from lerobot_sbr.ilid import IlidConfig, ilid_select, select_by_resulting_states
-from lerobot_sbr.search import NOT_RETRIEVED
+from lerobot_sbr.constants import NOT_RETRIEVED
+from lerobot_sbr.engine.ilid import IlidConfig, ilid_select, select_by_resulting_states
 
 
 def test_selection_by_resulting_states_by_hand():

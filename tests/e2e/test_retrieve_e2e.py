@@ -23,7 +23,7 @@ from conftest import (
     tree_listing,
 )
 
-from lerobot_sbr.toy_dataset import LABELS_FILE, TASK
+from lerobot_sbr.sim.toy_reach import LABELS_FILE, TASK
 
 SBR_KEYS = ("sbr.weight", "sbr.step", "sbr.source_episode", "sbr.source_frame")
 PLAIN_KEYS = ("observation.state", "observation.environment_state", "action", "next.success")

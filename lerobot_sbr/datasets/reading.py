@@ -8,16 +8,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_sbr.errors import SBRError
 
 logger = logging.getLogger(__name__)
 
-STATE_KEY = "observation.state"
-ENV_STATE_KEY = "observation.environment_state"
-ACTION_KEY = "action"
-IMAGE_PREFIX = "observation.images."
-DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+IMAGE_PREFIX = OBS_IMAGES + "."
+DEFAULT_KEYS = tuple(DEFAULT_FEATURES)  # the columns every LeRobotDataset has
 
 
 @dataclass
@@ -138,10 +136,10 @@ def read_source(dataset) -> SourceData:
     """Reads the state blocks, actions and episode layout of a loaded LeRobotDataset.
 
     State = ``observation.state`` plus ``observation.environment_state`` when present; camera blocks are
-    added by the caller (:mod:`lerobot_sbr.image_features`).
+    added by the caller (:mod:`lerobot_sbr.datasets.camera_features`).
     """
     features = dataset.meta.features
-    for key, flag in ((STATE_KEY, "observation.state"), (ACTION_KEY, "action")):
+    for key, flag in ((OBS_STATE, "observation.state"), (ACTION, "action")):
         if key not in features:
             raise SBRError(
                 f"Dataset {dataset.repo_id} has no '{flag}' feature (it has {sorted(features)}); SBR needs "
@@ -163,10 +161,10 @@ def read_source(dataset) -> SourceData:
             f"Dataset {dataset.repo_id}: frames are not stored episode by episode in time order; "
             "the data files look corrupt."
         )
-    blocks = [(STATE_KEY, _column(hf, STATE_KEY, n).astype(np.float64))]
-    if ENV_STATE_KEY in features:
-        blocks.append((ENV_STATE_KEY, _column(hf, ENV_STATE_KEY, n).astype(np.float64)))
-    actions = _column(hf, ACTION_KEY, n).astype(np.float64)
+    blocks = [(OBS_STATE, _column(hf, OBS_STATE, n).astype(np.float64))]
+    if OBS_ENV_STATE in features:
+        blocks.append((OBS_ENV_STATE, _column(hf, OBS_ENV_STATE, n).astype(np.float64)))
+    actions = _column(hf, ACTION, n).astype(np.float64)
     lengths: dict[int, int] = {}
     starts: dict[int, int] = {}
     uniq, first, counts = np.unique(episode_index, return_index=True, return_counts=True)

@@ -168,7 +168,7 @@ def write_toy_reach_dataset(
     """
     from lerobot.datasets import LeRobotDataset
 
-    from lerobot_sbr.output_writer import atomic_output
+    from lerobot_sbr.datasets.writing import atomic_output
 
     config = config or ToyReachConfig()
     if config.n_expert < 1 or config.n_imperfect < 0:

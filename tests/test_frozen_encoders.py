@@ -9,7 +9,7 @@ import torchvision
 from torch.nn import functional as F  # noqa: N812
 
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.r3m import IMAGENET_MEAN, IMAGENET_STD, load_imagenet_resnet18, load_r3m
+from lerobot_sbr.frozen_encoders import imagenet_stats, load_imagenet_resnet18, load_r3m
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +29,7 @@ def _reference_features(net: torch.nn.Module, images_uint8: torch.Tensor) -> tor
     x = F.interpolate(
         images_uint8.float(), size=(224, 224), mode="bilinear", antialias=True, align_corners=False
     )
-    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    mean, std = imagenet_stats()
     with torch.no_grad():
         return net((x / 255.0 - mean) / std)
 

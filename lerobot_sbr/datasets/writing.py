@@ -12,16 +12,13 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from lerobot_sbr.camera_frames import decode_episode_frames
-from lerobot_sbr.dataset_io import DEFAULT_KEYS, SourceData
+from lerobot_sbr.constants import SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY, STEP_KEY, WEIGHT_KEY
+from lerobot_sbr.datasets.camera_frames import decode_episode_frames
+from lerobot_sbr.datasets.reading import DEFAULT_KEYS, SourceData
 from lerobot_sbr.errors import SBRError
 
 logger = logging.getLogger(__name__)
 
-WEIGHT_KEY = "sbr.weight"
-STEP_KEY = "sbr.step"
-SOURCE_EPISODE_KEY = "sbr.source_episode"
-SOURCE_FRAME_KEY = "sbr.source_frame"
 SBR_FEATURES = {
     WEIGHT_KEY: {"dtype": "float32", "shape": (1,), "names": None},
     STEP_KEY: {"dtype": "int64", "shape": (1,), "names": None},

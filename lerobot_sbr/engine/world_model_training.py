@@ -11,8 +11,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from lerobot_sbr.engine.world_model import WorldModel
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.world_model import WorldModel
 
 EncoderMode = Literal["world_model", "autoencoder", "none"]
 ENCODER_MODES: tuple[str, ...] = ("world_model", "autoencoder", "none")

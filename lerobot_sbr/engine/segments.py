@@ -6,10 +6,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lerobot_sbr.search import NOT_RETRIEVED, step_weights
-
-EXPERT_STEP = -1
-CONTEXT_STEP = -2
+from lerobot_sbr.constants import CONTEXT_STEP, NOT_RETRIEVED
+from lerobot_sbr.engine.search import step_weights
 
 
 @dataclass(frozen=True)

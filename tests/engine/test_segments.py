@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lerobot_sbr.search import NOT_RETRIEVED
-from lerobot_sbr.segments import CONTEXT_STEP, EXPERT_STEP, group_segments, segment_frame_labels
+from lerobot_sbr.constants import CONTEXT_STEP, EXPERT_STEP, NOT_RETRIEVED
+from lerobot_sbr.engine.segments import group_segments, segment_frame_labels
 
 C = CONTEXT_STEP
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_sbr.dataset_io import IMAGE_PREFIX
+from lerobot_sbr.datasets.reading import IMAGE_PREFIX
 from lerobot_sbr.errors import SBRError
 
 DEFAULT_MAX_FRAMES = 256

@@ -211,8 +211,8 @@ def test_logged_ranges_steps_weights_and_f_match_the_report(main_run, full_recor
 def test_episodes_flag_limits_what_is_logged(main_run, toy_video, tmp_path):
     from PIL import Image
 
-    from lerobot_sbr.camera_frames import decode_episode_frames
-    from lerobot_sbr.dataset_io import load_lerobot_dataset
+    from lerobot_sbr.datasets.camera_frames import decode_episode_frames
+    from lerobot_sbr.datasets.reading import load_lerobot_dataset
 
     path = tmp_path / "some.rrd"
     result = inspect_cli(

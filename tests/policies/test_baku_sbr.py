@@ -214,7 +214,7 @@ def test_lerobot_factory_resolves_baku_sbr():
     assert (config.chunk_size, config.temporal_ensemble_coeff, config.action_head) == (10, 0.01, "mlp")
     assert (config.optimizer_lr, config.optimizer_weight_decay) == (1e-4, 1e-4)
     assert config.get_optimizer_preset().lr == 1e-4
-    from lerobot_sbr.output_writer import WEIGHT_KEY
+    from lerobot_sbr.datasets.writing import WEIGHT_KEY
 
     assert config.sbr_weight_key == WEIGHT_KEY
     config = make_config()

@@ -1,0 +1,9 @@
+"""Everything that touches a LeRobotDataset (mirrors ``lerobot/datasets/``).
+
+- :mod:`.reading`: a dataset read into per-frame arrays; the expert-episode rules.
+- :mod:`.camera_frames`: episode video frames decoded chunk by chunk.
+- :mod:`.camera_features`: camera frames turned into state blocks (frozen encoders or scratch frames).
+- :mod:`.feature_cache`: the on-disk cache of those features.
+- :mod:`.writing`: the output dataset written through LeRobot's writer, staged and moved into place.
+- :mod:`.retrieval_output`: the report and per-frame arrays beside the output, and the dataset card text.
+"""
