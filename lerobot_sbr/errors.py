@@ -3,3 +3,21 @@
 
 class SBRError(ValueError):
     """An input problem the user can fix; the message names the problem and the fix."""
+
+
+class ParameterError(SBRError):
+    """A parameter out of range, raised by the engine, which names parameters and knows no CLI.
+
+    The command layer maps ``parameter`` to its flag with :meth:`for_flag`.
+
+    Attributes:
+        parameter: The parameter's name in the engine config (e.g. ``delta``).
+    """
+
+    def __init__(self, parameter: str, message: str):
+        super().__init__(message)
+        self.parameter = parameter
+
+    def for_flag(self, flag: str) -> SBRError:
+        """The same message, prefixed with the command-line flag that sets the parameter."""
+        return SBRError(f"{flag}: {self}")
