@@ -7,7 +7,7 @@ export HF_HUB_OFFLINE ?= 1
 export SVT_LOG ?= 1
 export MUJOCO_GL ?= egl
 
-.PHONY: venv demo test lint bench clean-data sysdeps
+.PHONY: venv demo test test-kernels lint bench clean-data sysdeps
 
 # Python 3.12: from pyenv when it has one, else python3.12 on PATH.
 PYTHON312 := $(shell for c in "$$(command -v pyenv >/dev/null && PYENV_VERSION=$$(pyenv versions --bare | \
@@ -41,6 +41,12 @@ demo: venv sysdeps $(DATA)/toy_reach/meta/info.json
 
 test: venv sysdeps
 	$(PY) -m pytest -q
+
+# The numerical tests once more on non-native kernels: ATen's portable (non-SIMD) CPU kernels, and numpy's
+# OpenBLAS on another core type. A test that holds only on this CPU's kernels fails here.
+KERNEL_TESTS := tests/engine tests/datasets/test_retrieval_output.py tests/retrieve/test_camera_retrieval.py
+test-kernels: venv sysdeps
+	env -u OPENBLAS_L2_SIZE ATEN_CPU_CAPABILITY=default OPENBLAS_CORETYPE=Haswell $(PY) -m pytest -q $(KERNEL_TESTS)
 
 lint: venv
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

@@ -20,20 +20,21 @@ Run (from the repository root, with the ``[sim]`` extra installed)::
 
 from __future__ import annotations
 
+import argparse
+import json
+import logging
 import os
+import sys
+import tempfile
+from collections import defaultdict
+from pathlib import Path
 
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("SVT_LOG", "1")
-os.environ.setdefault("MUJOCO_GL", "egl")
+if __package__ in (None, ""):  # run as a script: the repository root holds the `benchmarks` package
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import logging  # noqa: E402
-import platform  # noqa: E402
-import tempfile  # noqa: E402
-from collections import defaultdict  # noqa: E402
-from pathlib import Path  # noqa: E402
+from benchmarks.common import cpu_name, markdown_row, set_env_defaults  # noqa: E402
+
+set_env_defaults()  # before numpy (OMP_NUM_THREADS) and MuJoCo (MUJOCO_GL) are imported
 
 import numpy as np  # noqa: E402
 
@@ -111,7 +112,7 @@ def format_table(results: list[dict], args: argparse.Namespace) -> str:
             else:
                 cells += ["-", f"{cameras['frames_per_episode'][kind]:.0f}", "-"]
             cells.append(f"{cameras['sim_s_per_episode'][kind]:.2f}" if cameras else "-")
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append(markdown_row(cells))
         whole = [
             res["task"],
             "**whole run, incl. writing/encoding**",
@@ -120,7 +121,7 @@ def format_table(results: list[dict], args: argparse.Namespace) -> str:
             f"{state['wall_s_per_episode']:.2f} ({state['episodes']} ep)" if state else "-",
             f"{cameras['wall_s_per_episode']:.2f} ({cameras['episodes']} ep)" if cameras else "-",
         ]
-        lines.append("| " + " | ".join(whole) + " |")
+        lines.append(markdown_row(whole))
     return "\n".join(lines)
 
 
@@ -151,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         workdir = Path(args.workdir) if args.workdir else Path(tmp)
         results = [run_task(task, args, workdir) for task in args.tasks]
     print(
-        f"MetaWorld generation, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"MetaWorld generation, {cpu_name()}, {os.cpu_count()} CPUs, "
         f"load avg {os.getloadavg()[0]:.1f}, MUJOCO_GL={render_backend()}, "
         f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, episode length <= {args.episode_length}, "
         f"seed {args.seed}"

@@ -45,7 +45,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
+if __package__ in (None, ""):  # run as a script: the repository root holds the `benchmarks` package
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from benchmarks.common import markdown_row, markdown_rule, set_env_defaults  # noqa: E402
+from lerobot_sbr.constants import REPORT_NAME  # noqa: E402
+from lerobot_sbr.datasets.retrieval_output import RetrievalArrays, RetrievalReport  # noqa: E402
+from lerobot_sbr.sim.metaworld_data import LABELS_FILE  # noqa: E402
+from lerobot_sbr.versions import package_versions  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -58,6 +67,7 @@ RETRIEVAL_METHODS: dict[str, list[str]] = {
     "ilid": ["--method", "ilid"],
 }
 SOURCE_METHODS = ("bc_exp", "bc_all")
+VERSION_PACKAGES = ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_policy_sbr")
 ALL_METHODS = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
 LABELS = {
     "bc_exp": "BC-exp",
@@ -118,16 +128,15 @@ def useful_frame_mask(labels: dict, episode_index: np.ndarray, frame_index: np.n
     return out
 
 
-def retrieval_quality(frames_npz: str | Path, labels: dict) -> dict:
+def retrieval_quality(output_root: str | Path, labels: dict) -> dict:
     """Precision / recall of the retrieved imperfect frames against the labels, and counts per kind."""
-    z = np.load(frames_npz)
-    rows = z["imperfect_rows"]
-    ep = z["episode_index"][rows]
-    fr = z["frame_index"][rows]
-    retrieved = z["step"] >= 0
-    return precision_recall(retrieved, ep, fr, labels) | {
-        "radius": float(z["radius"]),
-        "delta": float(z["delta"]) if "delta" in z.files else None,
+    z = RetrievalArrays.load(output_root)
+    rows = z.imperfect_rows
+    ep = z.episode_index[rows]
+    fr = z.frame_index[rows]
+    return precision_recall(z.step >= 0, ep, fr, labels) | {
+        "radius": float(z.radius),
+        "delta": float(z.delta),
     }
 
 
@@ -151,23 +160,23 @@ def precision_recall(retrieved: np.ndarray, ep: np.ndarray, fr: np.ndarray, labe
 
 
 def delta_sweep(
-    frames_npz: str | Path,
+    output_root: str | Path,
     labels: dict,
     deltas: list[float],
     k: int = 10,
     modes: tuple[str, ...] = ("trace", "literal"),
 ) -> list[dict]:
-    """Re-runs the backward search on a retrieve run's saved latents (``sbr_frames.npz``) for other δ and
-    search modes, and scores each against the labels. No world-model training: milliseconds per setting."""
+    """Re-runs the backward search on a retrieve run's saved latents (``sbr_frames.npz`` of
+    ``output_root``) for other δ and search modes, and scores each against the labels. No world-model
+    training: milliseconds per setting."""
     from lerobot_sbr.engine.search import SearchConfig, backward_search
 
-    z = np.load(frames_npz)
-    rows = z["imperfect_rows"]
-    lat = z["latents"]
-    z_e = lat[z["is_expert"]]
-    z_o = lat[rows]
-    ep = z["episode_index"][rows]
-    fr = z["frame_index"][rows]
+    z = RetrievalArrays.load(output_root)
+    rows = z.imperfect_rows
+    z_e = z.latents[z.is_expert]
+    z_o = z.latents[rows]
+    ep = z.episode_index[rows]
+    fr = z.frame_index[rows]
     out = []
     for mode in modes:
         for d in deltas:
@@ -234,14 +243,8 @@ class BenchConfig:
 
 # ------------------------------------------------------------------------------------------------ running
 def _env() -> dict:
-    env = dict(os.environ)
-    env.setdefault("HF_HUB_OFFLINE", "1")
-    env.setdefault("MUJOCO_GL", "egl")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MKL_NUM_THREADS", "1")
-    env.setdefault("SVT_LOG", "1")
-    env.setdefault("WANDB_MODE", "disabled")
-    return env
+    """The environment of the pipeline's subprocesses: offline, one thread, no wandb."""
+    return dict(set_env_defaults(dict(os.environ), MKL_NUM_THREADS="1", WANDB_MODE="disabled"))
 
 
 def run_cmd(cmd: list[str], log: Path) -> float:
@@ -269,7 +272,7 @@ def repo_id(task: str, n_expert: int) -> str:
 
 def make_data(cfg: BenchConfig, task: str, work: Path, generate: bool = True) -> tuple[Path, float]:
     root = work / "data" / f"{task}_e{cfg.n_expert}_i{cfg.n_imperfect}_s{cfg.data_seed}"
-    if not generate or (root / "meta" / "metaworld_labels.json").exists():
+    if not generate or (root / LABELS_FILE).exists():
         return root, 0.0
     cmd = [str(BIN / "lerobot-sbr"), "make-dataset", "metaworld", "--task", task]
     cmd += ["--n-expert", str(cfg.n_expert), "--n-imperfect", str(cfg.n_imperfect)]
@@ -284,7 +287,7 @@ def subset_experts(src_root: Path, src_repo: str, n_full: int, n_keep: int, work
     """The source without expert episodes n_keep..n_full-1 (same imperfect set), labels remapped."""
     out = work / "data" / f"{src_root.name}_keep{n_keep}"
     new_repo = f"{src_repo}_keep{n_keep}"
-    if (out / "meta" / "metaworld_labels.json").exists():
+    if (out / LABELS_FILE).exists():
         return out, new_repo
     from lerobot.datasets.dataset_tools import delete_episodes
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -292,21 +295,21 @@ def subset_experts(src_root: Path, src_repo: str, n_full: int, n_keep: int, work
     ds = LeRobotDataset(src_repo, root=src_root)
     drop = list(range(n_keep, n_full))
     delete_episodes(ds, episode_indices=drop, output_dir=out, repo_id=new_repo)
-    labels = json.loads((src_root / "meta" / "metaworld_labels.json").read_text())
+    labels = json.loads((src_root / LABELS_FILE).read_text())
     kept = [e for e in labels["episodes"] if e["episode_index"] not in set(drop)]
     for new_i, e in enumerate(kept):
         e["source_episode_index"] = e["episode_index"]
         e["episode_index"] = new_i
     labels["episodes"] = kept
     labels["subset_of"] = str(src_root)
-    (out / "meta" / "metaworld_labels.json").write_text(json.dumps(labels, indent=2))
+    (out / LABELS_FILE).write_text(json.dumps(labels, indent=2))
     return out, new_repo
 
 
 def retrieve(cfg, method, src_root, src_repo, n_expert, seed, run_dir) -> tuple[Path, str, float]:
     out = run_dir / "dataset"
     out_repo = f"{src_repo}_{method}_s{seed}"
-    if (out / "sbr_report.json").exists():
+    if (out / REPORT_NAME).exists():
         return out, out_repo, 0.0
     cmd = [str(BIN / "lerobot-sbr"), "retrieve", "--repo-id", src_repo, "--root", str(src_root)]
     cmd += ["--expert-episodes", f"0-{n_expert - 1}", "--image-features", cfg.image_features]
@@ -373,7 +376,7 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
 
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    labels = json.loads((src_root / "meta" / "metaworld_labels.json").read_text())
+    labels = json.loads((src_root / LABELS_FILE).read_text())
     result: dict = {"task": task, "method": method, "seed": seed, "n_expert": n_expert}
     n_total = len(labels["episodes"])
     if method == "bc_exp":
@@ -388,10 +391,10 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
             cfg, method, src_root, src_repo, n_expert, seed, run_dir
         )
         episodes = None
-        report = json.loads((ds_root / "sbr_report.json").read_text())
-        result["retrieval"] = retrieval_quality(ds_root / "sbr_frames.npz", labels)
-        result["retrieval"]["segments"] = len(report.get("segments", []))
-        result["retrieval"]["output_frames"] = report["output"]["num_frames"]
+        report = RetrievalReport.load(ds_root)
+        result["retrieval"] = retrieval_quality(ds_root, labels)
+        result["retrieval"]["segments"] = len(report.segments)
+        result["retrieval"]["output_frames"] = report.output["num_frames"]
     ckpt, result["train_s"] = train(cfg, ds_repo, ds_root, episodes, seed, run_dir)
     result["success"], result["eval_s"] = evaluate(cfg, ckpt, task, run_dir)
     result_file.write_text(json.dumps(result, indent=2))
@@ -465,9 +468,8 @@ def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> 
     def vals(task, method):
         return [r["success"] for r in results if r["task"] == task and r["method"] == method]
 
-    header = " | ".join(f"vs {LABELS[o]}" for o in COMPARED)
-    lines = ["| method | " + " | ".join(tasks) + f" | mean over tasks | {header} |"]
-    lines.append("|---" * (len(tasks) + 2 + len(COMPARED)) + "|")
+    header = ["method", *tasks, "mean over tasks", *(f"vs {LABELS[o]}" for o in COMPARED)]
+    lines = [markdown_row(header), markdown_rule(len(header))]
     for m in methods:
         cells = [fmt_mean_se(vals(t, m)) for t in tasks]
         mine = per_seed_means(results, m, tasks)
@@ -476,7 +478,7 @@ def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> 
             theirs = per_seed_means(results, o, tasks)
             vs.append("–" if m == o or not theirs or not mine else compare(mine, theirs))
         row = [LABELS[m], *cells, fmt_mean_se(mine), *vs]
-        lines.append("| " + " | ".join(row) + " |")
+        lines.append(markdown_row(row))
     return lines
 
 
@@ -555,14 +557,9 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
 
 
 def versions() -> dict:
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    from importlib.metadata import PackageNotFoundError, version
-
-    for mod in ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_policy_sbr"):
-        try:
-            out[mod] = version(mod)
-        except PackageNotFoundError:
-            out[mod] = "not installed"
+    """Python, the platform, the packages of :data:`VERSION_PACKAGES` and the git commit, for the report."""
+    found = package_versions(VERSION_PACKAGES)
+    out = {"python": found.pop("python"), "platform": platform.platform(), **found}
     try:
         out["git_commit"] = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True
@@ -572,18 +569,39 @@ def versions() -> dict:
     return out
 
 
-def write_report(
-    cfg, results, sweep, results_dir: Path, command: str, wall: float, notes: list[str], echo: bool = False
-) -> None:
-    results_dir.mkdir(parents=True, exist_ok=True)
-    tasks = [t for t in cfg.tasks if any(r["task"] == t for r in results)]
-    methods = [m for m in cfg.methods if any(r["method"] == m for r in results)]
-    stem = f"policy_benchmark_{cfg.name}"
-    png = results_dir / f"{stem}.png"
-    has_plot = plot(results, tasks, methods, png) if results else False
-    v = versions()
+def sweep_table(cfg: BenchConfig, sweep: list[dict]) -> list[str]:
+    """The N_e sweep section: success per method and N_e, then what each retrieval method retrieved."""
+    sweep_methods = [m for m in cfg.sweep_methods if any(r["method"] == m for r in sweep)]
+    lines = ["## N_e sweep (" + str(cfg.sweep_task) + ")", ""]
+    lines += [markdown_row(["method", *(f"N_e={n}" for n in cfg.sweep_n_expert)])]
+    lines += [markdown_rule(len(cfg.sweep_n_expert) + 1)]
+    for m in sweep_methods:
+        cells = [
+            fmt_mean_se([r["success"] for r in sweep if r["method"] == m and r["n_expert"] == n])
+            for n in cfg.sweep_n_expert
+        ]
+        lines.append(markdown_row([LABELS[m], *cells]))
+    for m in sweep_methods:
+        if not any("retrieval" in r for r in sweep if r["method"] == m):
+            continue
+        cells = []
+        for n in cfg.sweep_n_expert:
+            runs = [r for r in sweep if r["method"] == m and r["n_expert"] == n]
+            q = [r["retrieval"] for r in runs if "retrieval" in r]
+            prec = defined_precisions(q)
+            cells.append(
+                f"{fmt_mean_se([x['retrieved_frames'] for x in q], 0)} frames, precision "
+                f"{fmt_mean_se(prec, 2) if prec else 'n/a'}"
+            )
+        lines.append(markdown_row([f"{LABELS[m]}: retrieved", *cells]))
+    lines.append("")
+    return lines
+
+
+def report_head(cfg: BenchConfig, results: list[dict], tasks: list[str], command: str) -> list[str]:
+    """Title, command and config line of the report."""
     seeds_run = sorted({r["seed"] for r in results})
-    lines = [
+    return [
         f"# Policy benchmark: {cfg.name}",
         "",
         f"Command: `{command}`",
@@ -595,6 +613,22 @@ def write_report(
         f"retrieve flags {cfg.retrieve_args} (defaults otherwise), {cfg.eval_episodes} eval episodes "
         "(lerobot-eval seed 1000, identical initial states for every method).",
         "",
+    ]
+
+
+def write_report(
+    cfg, results, sweep, results_dir: Path, command: str, wall: float, notes: list[str], echo: bool = False
+) -> None:
+    """Writes ``policy_benchmark_<name>.md`` / ``.json`` (and the plot) into ``results_dir``."""
+    results_dir.mkdir(parents=True, exist_ok=True)
+    tasks = [t for t in cfg.tasks if any(r["task"] == t for r in results)]
+    methods = [m for m in cfg.methods if any(r["method"] == m for r in results)]
+    stem = f"policy_benchmark_{cfg.name}"
+    png = results_dir / f"{stem}.png"
+    has_plot = plot(results, tasks, methods, png) if results else False
+    v = versions()
+    lines = [
+        *report_head(cfg, results, tasks, command),
         "## Success rate (%), mean ± standard error over training seeds",
         "",
         "A gap under two standard errors of the difference (sqrt(SE_a² + SE_b²), over per-seed means across "
@@ -613,33 +647,7 @@ def write_report(
         "",
     ]
     if sweep:
-        sweep_methods = [m for m in cfg.sweep_methods if any(r["method"] == m for r in sweep)]
-        lines += ["## N_e sweep (" + str(cfg.sweep_task) + ")", ""]
-        lines += ["| method | " + " | ".join(f"N_e={n}" for n in cfg.sweep_n_expert) + " |"]
-        lines += ["|---" * (len(cfg.sweep_n_expert) + 1) + "|"]
-        for m in sweep_methods:
-            cells = [
-                fmt_mean_se([r["success"] for r in sweep if r["method"] == m and r["n_expert"] == n])
-                for n in cfg.sweep_n_expert
-            ]
-            lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
-        for m in sweep_methods:
-            if not any("retrieval" in r for r in sweep if r["method"] == m):
-                continue
-            cells = []
-            for n in cfg.sweep_n_expert:
-                q = [
-                    r["retrieval"]
-                    for r in sweep
-                    if r["method"] == m and r["n_expert"] == n and "retrieval" in r
-                ]
-                prec = defined_precisions(q)
-                cells.append(
-                    f"{fmt_mean_se([x['retrieved_frames'] for x in q], 0)} frames, precision "
-                    f"{fmt_mean_se(prec, 2) if prec else 'n/a'}"
-                )
-            lines.append(f"| {LABELS[m]}: retrieved | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += sweep_table(cfg, sweep)
     lines += ["## Time per run (seconds, wall, this machine)", "", *timing_table(results + sweep), ""]
     lines += [f"Total wall time of this invocation: {wall:.0f} s.", ""]
     if notes:
@@ -654,7 +662,8 @@ def write_report(
         print("\n".join(lines))
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The benchmark's flags (BenchConfig overrides, the report-only and diagnose modes)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", help="JSON config (configs/benchmark/*.json); keys are BenchConfig fields.")
     p.add_argument("--tasks", nargs="+")
@@ -686,27 +695,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--labels", help="With --diagnose: the source dataset's meta/metaworld_labels.json.")
     p.add_argument("--deltas", nargs="+", type=float, default=[0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99])
     p.add_argument("--k", type=int, default=10, help="With --diagnose: K.")
-    args = p.parse_args(argv)
-    if args.diagnose:
-        labels = json.loads(Path(args.labels).read_text())
-        rows = delta_sweep(Path(args.diagnose) / "dataset" / "sbr_frames.npz", labels, args.deltas, args.k)
-        lines = [
-            f"Re-scored search on the saved latents of {args.diagnose} (K={args.k}).",
-            "",
-            "| mode | δ | radius | retrieved frames | precision | recall | retrieved per kind |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for r in rows:
-            lines.append(
-                f"| {r['mode']} | {r['delta']} | {r['radius']:.3f} | {r['retrieved_frames']} | "
-                f"{r['precision']:.2f} | {r['recall']:.3f} | {r['retrieved_per_kind']} |"
-            )
-        print("\n".join(lines))
-        Path(args.results_dir).mkdir(parents=True, exist_ok=True)
-        stem = Path(args.results_dir) / f"delta_sweep_{Path(args.diagnose).parent.name}"
-        stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
-        stem.with_suffix(".json").write_text(json.dumps(rows, indent=2))
-        return 0
+    return p
+
+
+def diagnose(args: argparse.Namespace) -> int:
+    """``--diagnose``: re-scores a retrieve run's saved latents for ``--deltas``; prints, writes the table."""
+    labels = json.loads(Path(args.labels).read_text())
+    rows = delta_sweep(Path(args.diagnose) / "dataset", labels, args.deltas, args.k)
+    lines = [
+        f"Re-scored search on the saved latents of {args.diagnose} (K={args.k}).",
+        "",
+        "| mode | δ | radius | retrieved frames | precision | recall | retrieved per kind |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['mode']} | {r['delta']} | {r['radius']:.3f} | {r['retrieved_frames']} | "
+            f"{r['precision']:.2f} | {r['recall']:.3f} | {r['retrieved_per_kind']} |"
+        )
+    print("\n".join(lines))
+    Path(args.results_dir).mkdir(parents=True, exist_ok=True)
+    stem = Path(args.results_dir) / f"delta_sweep_{Path(args.diagnose).parent.name}"
+    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    stem.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def config_from_args(args: argparse.Namespace) -> BenchConfig:
+    """``--config`` with the flags that override it."""
     cfg = BenchConfig.load(args.config)
     for key in ("tasks", "seeds", "methods", "train_steps", "eval_episodes", "work_dir", "jobs"):
         if getattr(args, key) is not None:
@@ -716,6 +732,51 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [m for m in cfg.methods if m not in (*SOURCE_METHODS, *RETRIEVAL_METHODS)]
     if unknown:
         raise SystemExit(f"Unknown methods {unknown}; choose from {[*SOURCE_METHODS, *RETRIEVAL_METHODS]}.")
+    return cfg
+
+
+def sweep_sources(
+    cfg: BenchConfig, data: dict[str, Path], work: Path, report_only: bool
+) -> list[tuple[int, Path, str]]:
+    """(N_e, dataset root, repo id) of every N_e of the sweep: the task's dataset with fewer experts."""
+    if not (cfg.run_sweep and cfg.sweep_task):
+        return []
+    task = cfg.sweep_task
+    src_root = data.get(task) or make_data(cfg, task, work, generate=not report_only)[0]
+    sources = []
+    for n in cfg.sweep_n_expert:
+        if n == cfg.n_expert or report_only:
+            sources.append((n, src_root, repo_id(task, cfg.n_expert)))
+        else:
+            sources.append((n, *subset_experts(src_root, repo_id(task, cfg.n_expert), cfg.n_expert, n, work)))
+    return sources
+
+
+def job_list(
+    cfg: BenchConfig, data: dict[str, Path], sweep: list[tuple[int, Path, str]], work: Path, rerun: bool
+) -> list[tuple[str, tuple]]:
+    """``("grid" | "sweep", run_one arguments)`` of every run, seed-major over the grid and the sweep.
+
+    Seed-major: a time box that cuts the run leaves complete seeds.
+    """
+    jobs: list[tuple[str, tuple]] = []
+    for seed in cfg.seeds:
+        for task in cfg.tasks:
+            for method in cfg.methods:
+                src = (data[task], repo_id(task, cfg.n_expert), cfg.n_expert)
+                jobs.append(("grid", (cfg, task, method, seed, *src, work, rerun)))
+        for n, root, rid in sweep:
+            for method in cfg.sweep_methods:
+                jobs.append(("sweep", (cfg, cfg.sweep_task, method, seed, root, rid, n, work, rerun)))
+    return jobs
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the grid and the sweep (or only re-reports, or diagnoses one run); writes the report."""
+    args = build_parser().parse_args(argv)
+    if args.diagnose:
+        return diagnose(args)
+    cfg = config_from_args(args)
     work = Path(cfg.work_dir)
     if not work.is_absolute():
         work = REPO / work
@@ -724,27 +785,7 @@ def main(argv: list[str] | None = None) -> int:
     data = {}
     for task in cfg.tasks:
         data[task] = make_data(cfg, task, work, generate=not args.report_only)[0]
-    sweep_sources: list[tuple[int, Path, str]] = []
-    if cfg.run_sweep and cfg.sweep_task:
-        task = cfg.sweep_task
-        src_root = data.get(task) or make_data(cfg, task, work, generate=not args.report_only)[0]
-        for n in cfg.sweep_n_expert:
-            if n == cfg.n_expert or args.report_only:
-                sweep_sources.append((n, src_root, repo_id(task, cfg.n_expert)))
-            else:
-                sweep_sources.append(
-                    (n, *subset_experts(src_root, repo_id(task, cfg.n_expert), cfg.n_expert, n, work))
-                )
-    # Seed-major order over the grid and the sweep: a time box that cuts the run leaves complete seeds.
-    jobs: list[tuple[str, tuple]] = []
-    for seed in cfg.seeds:
-        for task in cfg.tasks:
-            for method in cfg.methods:
-                src = (data[task], repo_id(task, cfg.n_expert), cfg.n_expert)
-                jobs.append(("grid", (cfg, task, method, seed, *src, work, args.rerun)))
-        for n, root, rid in sweep_sources:
-            for method in cfg.sweep_methods:
-                jobs.append(("sweep", (cfg, cfg.sweep_task, method, seed, root, rid, n, work, args.rerun)))
+    jobs = job_list(cfg, data, sweep_sources(cfg, data, work, args.report_only), work, args.rerun)
     if args.report_only:
         jobs = [(k, a) for k, a in jobs if (run_dir_of(work, *run_key(a)) / "result.json").exists()]
         print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)

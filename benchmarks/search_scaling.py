@@ -49,7 +49,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+if __package__ in (None, ""):  # run as a script: the repository root holds the `benchmarks` package
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from benchmarks.common import Stopwatch, markdown_row  # noqa: E402
 
 LATENT_DIM = 32
 TASK_DIM = 8
@@ -381,9 +386,8 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     from lerobot_sbr.engine.search import SearchConfig, backward_search, nearest_distances
 
     torch.set_num_threads(spec.threads)
-    t0 = time.perf_counter()
-    data = make_latents(spec.n_imperfect, spec.n_expert, spec.seed)
-    generate_seconds = time.perf_counter() - t0
+    with Stopwatch() as generate:
+        data = make_latents(spec.n_imperfect, spec.n_expert, spec.seed)
     dtype = getattr(torch, spec.dtype)
     z_o = torch.as_tensor(data.imperfect, dtype=dtype, device=spec.device)
     z_e = torch.as_tensor(data.expert, dtype=dtype, device=spec.device)
@@ -391,7 +395,7 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     emit(
         "info",
         {
-            "generate_seconds": generate_seconds,
+            "generate_seconds": generate.seconds,
             "input_bytes": (z_o.numel() + z_e.numel()) * element,
             "block_bytes": min(spec.query_chunk, spec.n_imperfect)
             * min(spec.reference_chunk, spec.n_expert)
@@ -527,7 +531,7 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> str:
             c.rjust(w) if i in right else c.ljust(w)
             for i, (c, w) in enumerate(zip(cells, widths, strict=True))
         ]
-        return "| " + " | ".join(padded) + " |"
+        return markdown_row(padded)
 
     sep = (
         "|"
@@ -586,15 +590,8 @@ def run_pair(spec: WorkerSpec, timeout: float | None) -> dict[str, Any]:
     return results
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Parses the flags, runs the grid and prints the markdown report.
-
-    Args:
-        argv: Command-line arguments (``sys.argv[1:]`` when None).
-
-    Returns:
-        Process exit status.
-    """
+def build_parser() -> argparse.ArgumentParser:
+    """The benchmark's flags (the grid, the search settings, the measurement, the worker mode)."""
     from lerobot_sbr.engine.search import SearchConfig
 
     defaults = SearchConfig()
@@ -640,20 +637,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="seconds per (|D_o|, |D_e|) worker; measurements finished before it are kept",
     )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    return parser
 
-    if args.worker is not None:
 
-        def emit(key: str, payload: dict[str, Any]) -> None:
-            print(WORKER_MARKER + json.dumps([key, payload]), flush=True)
+def worker_main(spec_json: str) -> int:
+    """``--worker``: measures one pair, printing each result on a marked stdout line for :func:`run_pair`."""
 
-        run_worker(WorkerSpec(**json.loads(args.worker)), emit)
-        return 0
+    def emit(key: str, payload: dict[str, Any]) -> None:
+        print(WORKER_MARKER + json.dumps([key, payload]), flush=True)
 
-    grid = QUICK_GRID if args.quick else FULL_GRID
-    sizes = _flatten(args.sizes) or grid["sizes"]
-    experts = _flatten(args.experts) or grid["experts"]
-    ks = _flatten(args.k) or grid["k"]
+    run_worker(WorkerSpec(**json.loads(spec_json)), emit)
+    return 0
+
+
+def validate_search_settings(args: argparse.Namespace, ks: list[int]) -> None:
+    """Raises the search's own error for settings it would refuse, before any worker starts."""
+    from lerobot_sbr.engine.search import SearchConfig
+
     SearchConfig(
         delta=args.delta,
         k=max(ks),
@@ -664,9 +664,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         device=args.device,
         dtype=args.dtype,
     ).validate()
-    element = 4 if args.dtype == "float32" else 8
-    cuda = args.device.startswith("cuda")
 
+
+def print_preamble(args: argparse.Namespace, argv: Sequence[str] | None, element: int) -> None:
+    """The report's title and its bullet lines: machine, search settings, data, memory method, command."""
     print("## Backward search scaling (lerobot_sbr.engine.search.backward_search)\n")
     for line in machine_description(args.threads, args.device):
         print(line)
@@ -684,6 +685,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     shown = sys.argv[1:] if argv is None else list(argv)
     print(f"- command: {Path(sys.argv[0]).name} {' '.join(shown)}\n", flush=True)
 
+
+def table_header(cuda: bool) -> list[str]:
+    """Column names of the report's table (a GPU-peak column on CUDA)."""
     header = [
         "|D_o|",
         "|D_e|",
@@ -703,101 +707,155 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     if cuda:
         header.insert(12, "search GPU peak MiB")
-    rows: list[list[str]] = []
-    notes: list[str] = []
-    memory_points: list[tuple[int, int]] = []
-    t_start = time.perf_counter()
-    for n_o in sizes:
-        for n_e in experts:
-            pair = f"|D_o|={_count(n_o)} x |D_e|={_count(n_e)}"
-            if n_o * n_e > args.max_pairs:
-                notes.append(
-                    f"{pair}: skipped, {n_o * n_e:.1e} distances per pass > --max-pairs {args.max_pairs:.0e}"
-                )
-                continue
-            spec = WorkerSpec(
-                n_o,
-                n_e,
-                ks,
-                args.threads,
-                args.device,
-                args.query_chunk,
-                args.reference_chunk,
-                args.dtype,
-                args.delta,
-                args.gamma,
-                args.mode,
-                args.seed,
-                args.min_time,
-            )
-            t_pair = time.perf_counter()
-            res = run_pair(spec, args.timeout)
-            print(f"[{pair}: {time.perf_counter() - t_pair:.1f} s]", file=sys.stderr, flush=True)
-            if "error" in res:
-                done = [key for key in ("one_pass", *(f"k={k}" for k in ks)) if key in res]
-                notes.append(f"{pair}: {res['error']} (finished: {', '.join(done) or 'nothing'})")
-            if "one_pass" not in res:
-                continue
-            info, one = res["info"], res["one_pass"]
-            for k in ks:
-                s = res.get(f"k={k}")
-                if s is None:  # stopped by --timeout or failed: show the one pass, mark the search missing
-                    missing = [_count(n_o), _count(n_e), str(k), "not finished", f"{one['seconds']:.3f}"]
-                    missing += ["-"] * 5 + [_mib(one["rss_growth"]), "-", _mib(info["block_bytes"])]
-                    rows.append([*missing, _mib(info["input_bytes"]), "-"])
-                    if cuda:
-                        rows[-1].insert(12, "-")
-                    continue
-                retrieved = s["extra"]["retrieved"]
-                ratio = s["seconds"] / one["seconds"]
-                model = 1 + retrieved / n_e
-                row = [
-                    _count(n_o),
-                    _count(n_e),
-                    str(k),
-                    f"{retrieved} ({100 * retrieved / n_o:.1f}%)",
-                    f"{one['seconds']:.3f}",
-                    f"{s['seconds']:.3f}",
-                    f"{ratio:.2f}",
-                    f"{model:.2f}",
-                    f"{ratio / model:.2f}",
-                    ("yes" if ratio <= 1.3 else "NO") if k == 10 else "-",
-                    _mib(one["rss_growth"]),
-                    _mib(s["rss_growth"]),
-                    _mib(info["block_bytes"]),
-                    _mib(info["input_bytes"]),
-                    f"{s['rss_growth'] / info['block_bytes']:.2f}",
-                ]
-                if cuda:
-                    row.insert(12, _mib(s["cuda_peak"]))
-                rows.append(row)
-                memory_points.append((n_o * n_e, s["rss_growth"]))
-                phases = ", ".join(f"{p} {v:.2f} s" for p, v in s["extra"]["phase_seconds"].items())
-                notes.append(
-                    f"{pair}, K={k}: radius {s['extra']['radius']:.3f}, expert-like "
-                    f"{s['extra']['expert_like']}, retrieved per step {s['extra']['counts']}; {phases}; "
-                    f"best of {s['repeats']} run(s), one pass best of {one['repeats']}"
-                )
-    print(_markdown_table(header, rows))
+    return header
+
+
+@dataclass
+class Report:
+    """What the grid's pairs add to the report: table rows, notes, and (|D_o| x |D_e|, ΔRSS) per search."""
+
+    rows: list[list[str]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    memory_points: list[tuple[int, int]] = field(default_factory=list)
+
+
+def add_pair(report: Report, n_o: int, n_e: int, ks: list[int], res: dict[str, Any], cuda: bool) -> None:
+    """Adds one pair's rows (one per K) and notes to ``report``, from what its worker reported."""
+    pair = f"|D_o|={_count(n_o)} x |D_e|={_count(n_e)}"
+    if "error" in res:
+        done = [key for key in ("one_pass", *(f"k={k}" for k in ks)) if key in res]
+        report.notes.append(f"{pair}: {res['error']} (finished: {', '.join(done) or 'nothing'})")
+    if "one_pass" not in res:
+        return
+    info, one = res["info"], res["one_pass"]
+    for k in ks:
+        s = res.get(f"k={k}")
+        if s is None:  # stopped by --timeout or failed: show the one pass, mark the search missing
+            missing = [_count(n_o), _count(n_e), str(k), "not finished", f"{one['seconds']:.3f}"]
+            missing += ["-"] * 5 + [_mib(one["rss_growth"]), "-", _mib(info["block_bytes"])]
+            report.rows.append([*missing, _mib(info["input_bytes"]), "-"])
+            if cuda:
+                report.rows[-1].insert(12, "-")
+            continue
+        retrieved = s["extra"]["retrieved"]
+        ratio = s["seconds"] / one["seconds"]
+        model = 1 + retrieved / n_e
+        row = [
+            _count(n_o),
+            _count(n_e),
+            str(k),
+            f"{retrieved} ({100 * retrieved / n_o:.1f}%)",
+            f"{one['seconds']:.3f}",
+            f"{s['seconds']:.3f}",
+            f"{ratio:.2f}",
+            f"{model:.2f}",
+            f"{ratio / model:.2f}",
+            ("yes" if ratio <= 1.3 else "NO") if k == 10 else "-",
+            _mib(one["rss_growth"]),
+            _mib(s["rss_growth"]),
+            _mib(info["block_bytes"]),
+            _mib(info["input_bytes"]),
+            f"{s['rss_growth'] / info['block_bytes']:.2f}",
+        ]
+        if cuda:
+            row.insert(12, _mib(s["cuda_peak"]))
+        report.rows.append(row)
+        report.memory_points.append((n_o * n_e, s["rss_growth"]))
+        phases = ", ".join(f"{p} {v:.2f} s" for p, v in s["extra"]["phase_seconds"].items())
+        report.notes.append(
+            f"{pair}, K={k}: radius {s['extra']['radius']:.3f}, expert-like "
+            f"{s['extra']['expert_like']}, retrieved per step {s['extra']['counts']}; {phases}; "
+            f"best of {s['repeats']} run(s), one pass best of {one['repeats']}"
+        )
+
+
+def print_results(report: Report, header: list[str], element: int) -> None:
+    """The table, its legend, the memory summary and the notes."""
+    print(_markdown_table(header, report.rows))
     print(
         "\n*ratio* = search / one pass (same worker process); *model ratio* = 1 + |D_u| / |D_e|, what the "
         "incremental update costs in distances (|D_o| x (|D_e| + |D_u|)); *ratio/model* > 1 is overhead "
         "beyond that; *ΔRSS* = peak RSS growth during the call; *block* = min(query_chunk, |D_o|) x "
         "min(reference_chunk, |D_e|) floats; *inputs* = z_o + z_e."
     )
-    if memory_points:
-        lo, hi = min(memory_points), max(memory_points)
-        growth = [m for _, m in memory_points]
+    if report.memory_points:
+        lo, hi = min(report.memory_points), max(report.memory_points)
+        growth = [m for _, m in report.memory_points]
         print(
             f"\nMemory: search ΔRSS {_mib(min(growth))}-{_mib(max(growth))} MiB over the grid while "
             f"|D_o| x |D_e| grows {hi[0] / lo[0]:.0f}x ({lo[0]:.1e} -> {hi[0]:.1e}); the full distance "
             f"matrix of the largest pair would be {_mib(hi[0] * element)} MiB."
         )
-    if notes:
+    if report.notes:
         print()
-        for note in notes:
+        for note in report.notes:
             print(f"- {note}")
-    print(f"\nTotal wall time {time.perf_counter() - t_start:.0f} s.")
+
+
+def worker_spec(args: argparse.Namespace, n_o: int, n_e: int, ks: list[int]) -> WorkerSpec:
+    """The worker settings of the pair (|D_o|, |D_e|) = (``n_o``, ``n_e``)."""
+    return WorkerSpec(
+        n_o,
+        n_e,
+        ks,
+        args.threads,
+        args.device,
+        args.query_chunk,
+        args.reference_chunk,
+        args.dtype,
+        args.delta,
+        args.gamma,
+        args.mode,
+        args.seed,
+        args.min_time,
+    )
+
+
+def run_grid(
+    args: argparse.Namespace, sizes: list[int], experts: list[int], ks: list[int], cuda: bool
+) -> Report:
+    """Runs a worker per (|D_o|, |D_e|) pair (skipping those over ``--max-pairs``) and collects the report."""
+    report = Report()
+    for n_o in sizes:
+        for n_e in experts:
+            pair = f"|D_o|={_count(n_o)} x |D_e|={_count(n_e)}"
+            if n_o * n_e > args.max_pairs:
+                report.notes.append(
+                    f"{pair}: skipped, {n_o * n_e:.1e} distances per pass > --max-pairs {args.max_pairs:.0e}"
+                )
+                continue
+            with Stopwatch() as watch:
+                res = run_pair(worker_spec(args, n_o, n_e, ks), args.timeout)
+            print(f"[{pair}: {watch.seconds:.1f} s]", file=sys.stderr, flush=True)
+            add_pair(report, n_o, n_e, ks, res, cuda)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parses the flags, runs the grid and prints the markdown report.
+
+    Args:
+        argv: Command-line arguments (``sys.argv[1:]`` when None).
+
+    Returns:
+        Process exit status.
+    """
+    args = build_parser().parse_args(argv)
+    if args.worker is not None:
+        return worker_main(args.worker)
+
+    grid = QUICK_GRID if args.quick else FULL_GRID
+    sizes = _flatten(args.sizes) or grid["sizes"]
+    experts = _flatten(args.experts) or grid["experts"]
+    ks = _flatten(args.k) or grid["k"]
+    validate_search_settings(args, ks)
+    element = 4 if args.dtype == "float32" else 8
+    cuda = args.device.startswith("cuda")
+    print_preamble(args, argv, element)
+    with Stopwatch() as total:
+        report = run_grid(args, sizes, experts, ks, cuda)
+        print_results(report, table_header(cuda), element)
+    print(f"\nTotal wall time {total.seconds:.0f} s.")
     return 0
 
 

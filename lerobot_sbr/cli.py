@@ -9,10 +9,18 @@ import sys
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
-from lerobot_sbr.retrieve.command import add_retrieve_parser, apply_config, retrieve_command
+from lerobot_sbr.retrieve.command import add_retrieve_parser, retrieve_command
 from lerobot_sbr.sim.command import add_make_dataset_parser, make_dataset_command
 
 logger = logging.getLogger("lerobot_sbr")
+
+# Subcommand -> (adds its parser to the subparsers, runs it on the parsed arguments), in --help order.
+COMMANDS = {
+    "retrieve": (add_retrieve_parser, retrieve_command),
+    "make-dataset": (add_make_dataset_parser, make_dataset_command),
+    "inspect": (add_inspect_parser, inspect_command),
+}
+NOISY_LOGGERS = ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,33 +30,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="Debug logging.")
     sub = parser.add_subparsers(dest="command", required=True)
-    add_retrieve_parser(sub)
-    add_make_dataset_parser(sub)
-    add_inspect_parser(sub)
+    for add_parser, _ in COMMANDS.values():
+        add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `lerobot-sbr` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     os.environ.setdefault(
         "SVT_LOG", "1"
     )  # SVT-AV1 (LeRobot's video encoder) prints banners at its default level
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
-    for noisy in ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec"):
-        logging.getLogger(noisy).setLevel(logging.WARNING if not args.verbose else logging.DEBUG)
-    commands = {
-        "retrieve": retrieve_command,
-        "make-dataset": make_dataset_command,
-        "inspect": inspect_command,
-    }
+    for noisy in NOISY_LOGGERS:
+        logging.getLogger(noisy).setLevel(logging.DEBUG if args.verbose else logging.WARNING)
+    _, run = COMMANDS[args.command]
     try:
-        if getattr(args, "config", None):
-            apply_config(args, parser, list(sys.argv[1:] if argv is None else argv))
-        return commands[args.command](args)
+        return run(args)
     except SBRError as e:
         print(f"lerobot-sbr {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -44,6 +44,24 @@ def imagenet_stats() -> tuple[torch.Tensor, torch.Tensor]:
     )
 
 
+def resize_frames(images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """lerobot-sbr's one frame resize: bilinear, antialiased, ``align_corners=False``.
+
+    Args:
+        images: Floating-point frames ``(..., C, H, W)`` with at least one leading (batch) dimension.
+        size: ``(height, width)`` of the result.
+
+    Returns:
+        ``(..., C, height, width)``; ``images`` itself when it already has that size.
+    """
+    size = (int(size[0]), int(size[1]))
+    if tuple(images.shape[-2:]) == size:
+        return images
+    flat = images.flatten(0, -4)  # (N, C, H, W)
+    out = F.interpolate(flat, size=size, mode="bilinear", antialias=True, align_corners=False)
+    return out.unflatten(0, images.shape[:-3])
+
+
 class FrozenImageEncoder(nn.Module):
     """A ResNet trunk with ``fc = Identity`` and R3M's input handling.
 
@@ -65,15 +83,7 @@ class FrozenImageEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Features of RGB frames ``(B, 3, H, W)`` with values in [0, 255]; returns ``(B, out_dim)``."""
-        x = images.float()
-        if x.shape[-2:] != (self.input_size, self.input_size):
-            x = F.interpolate(
-                x,
-                size=(self.input_size, self.input_size),
-                mode="bilinear",
-                antialias=True,
-                align_corners=False,
-            )
+        x = resize_frames(images.float(), (self.input_size, self.input_size))
         x = (x / 255.0 - self.mean) / self.std
         return self.convnet(x)
 
@@ -120,30 +130,41 @@ def convnet_state_dict(checkpoint: dict, source: str) -> dict[str, torch.Tensor]
 
 
 def load_strict(model: nn.Module, state_dict: dict[str, torch.Tensor], source: str) -> None:
-    """Loads ``state_dict`` into ``model``, raising :class:`SBRError` on missing keys or wrong shapes."""
-    expected = model.state_dict()
-    missing = sorted(k for k in expected if k not in state_dict)
-    unexpected = sorted(k for k in state_dict if k not in expected)
-    wrong = sorted(
-        k for k in expected if k in state_dict and tuple(state_dict[k].shape) != tuple(expected[k].shape)
-    )
-    if missing or unexpected or wrong:
-        detail = []
-        if missing:
-            detail.append(f"missing {len(missing)} key(s), e.g. {missing[:3]}")
-        if unexpected:
-            detail.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:3]}")
-        if wrong:
-            k = wrong[0]
-            detail.append(
-                f"{len(wrong)} wrong shape(s), e.g. {k}: {tuple(state_dict[k].shape)} instead of "
-                f"{tuple(expected[k].shape)}"
-            )
+    """Loads ``state_dict`` with torch's strict checks, raising :class:`SBRError` with what they found.
+
+    Torch hands the missing and unexpected keys to load post-hooks even when the strict load then raises,
+    so they are taken from there; shape mismatches only exist as lines of its ``RuntimeError``.
+    """
+    found: dict[str, list[str]] = {}
+
+    def keep_keys(_module: nn.Module, keys) -> None:
+        found.update(missing=list(keys.missing_keys), unexpected=list(keys.unexpected_keys))
+
+    handle = model.register_load_state_dict_post_hook(keep_keys)
+    try:
+        model.load_state_dict(state_dict, strict=True)
+    except RuntimeError as e:
         raise SBRError(
-            f"The weights in {source} do not fit this architecture: {'; '.join(detail)}. Check that "
-            f"the file matches the chosen --image-features variant. {_NO_WEIGHTS_FIX}"
-        )
-    model.load_state_dict(state_dict, strict=True)
+            f"The weights in {source} do not fit this architecture: {_load_errors(found, e)}. Check "
+            f"that the file matches the chosen --image-features variant. {_NO_WEIGHTS_FIX}"
+        ) from e
+    finally:
+        handle.remove()
+
+
+def _load_errors(found: dict[str, list[str]], error: RuntimeError) -> str:
+    """A one-line summary of a failed strict ``load_state_dict``: missing, unexpected, wrong shapes."""
+    lines = [line.strip() for line in str(error).splitlines()[1:]]
+    wrong = [line.removeprefix("size mismatch for ") for line in lines if line.startswith("size mismatch")]
+    missing, unexpected = found.get("missing", []), found.get("unexpected", [])
+    detail = []
+    if missing:
+        detail.append(f"missing {len(missing)} key(s), e.g. {missing[:3]}")
+    if unexpected:
+        detail.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:3]}")
+    if wrong:
+        detail.append(f"{len(wrong)} wrong shape(s), e.g. {wrong[0].rstrip('.')}")
+    return "; ".join(detail) or " ".join(lines) or str(error)
 
 
 def resolve_r3m_weights(variant: str, weights: str | None) -> Path:
@@ -181,8 +202,12 @@ def load_r3m(variant: str = "r3m18", weights: str | None = None) -> FrozenImageE
     return model.eval()
 
 
-def load_imagenet_resnet18(weights: str | None = None) -> FrozenImageEncoder:
-    """ImageNet ResNet-18 from a local file or torchvision's cache (``<hub>/checkpoints``); no download."""
+def resolve_resnet18_weights(weights: str | None = None) -> Path:
+    """The ImageNet ResNet-18 weights file: ``weights``, or torchvision's cache (``<hub>/checkpoints``).
+
+    Raises:
+        SBRError: When the file does not exist (nothing is downloaded).
+    """
     if weights is not None:
         path = Path(weights).expanduser()
     else:
@@ -192,6 +217,12 @@ def load_imagenet_resnet18(weights: str | None = None) -> FrozenImageEncoder:
             f"ImageNet ResNet-18 weights not found at {path}. Pass --resnet-weights PATH (a "
             f"torchvision resnet18 state dict), or use --image-features scratch or none."
         )
+    return path
+
+
+def load_imagenet_resnet18(weights: str | None = None) -> FrozenImageEncoder:
+    """ImageNet ResNet-18 from a local file or torchvision's cache (``<hub>/checkpoints``); no download."""
+    path = resolve_resnet18_weights(weights)
     model = FrozenImageEncoder("resnet18", 512)
     state = _read_checkpoint(path)
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
@@ -201,9 +232,7 @@ def load_imagenet_resnet18(weights: str | None = None) -> FrozenImageEncoder:
 
 
 def file_sha256(path: str | Path, limit: int | None = None) -> str:
-    """SHA-256 of a file (for cache keys)."""
-    h = hashlib.sha256()
+    """SHA-256 of a file (for cache keys), cut to ``limit`` hex digits when given."""
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:limit] if limit else h.hexdigest()
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
+    return digest[:limit] if limit else digest

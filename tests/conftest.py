@@ -25,10 +25,19 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from lerobot_sbr.sim.toy_reach import TASK, ToyReachConfig, generate_episode, toy_features  # noqa: E402
+from lerobot_sbr.datasets.episode_writer import write_episodes  # noqa: E402
+from lerobot_sbr.sim.toy_reach import (  # noqa: E402
+    DEFAULT_REPO_ID,
+    TASK,
+    ToyReachConfig,
+    episode_arrays,
+    generate_episode,
+    toy_features,
+    write_toy_reach_dataset,
+)
 
 VENV_BIN = Path(sys.executable).parent
-TOY_REPO_ID = "lerobot_sbr/toy_reach"
+TOY_REPO_ID = DEFAULT_REPO_ID
 # Small, fast world models: enough for the toy data, seconds per run.
 FAST_ARGS = ["--wm-steps", "40", "--hidden-dim", "32", "--no-progress"]
 # δ of the main run; test_dry_run_prints_one_row_per_delta checks that it retrieves frames on the fixture.
@@ -106,49 +115,22 @@ def run_cli(args: list[str]) -> CliResult:
 def write_dataset(
     root: Path, repo_id: str, features: dict, episodes: list[tuple[str, dict]], fps: int = 10
 ) -> Path:
-    """Writes a LeRobotDataset (no videos) with ``LeRobotDataset.create``.
+    """Writes a LeRobotDataset with LeRobot's writer (videos when a feature has dtype ``video``).
 
     Args:
         episodes: ``(task, {feature: array of shape (T, *shape)})`` per episode.
     """
-    from lerobot.datasets import LeRobotDataset
-
-    ds = LeRobotDataset.create(repo_id, fps=fps, features=features, root=root, use_videos=False)
-    for task, arrays in episodes:
-        length = len(next(iter(arrays.values())))
-        for t in range(length):
-            frame = {
-                key: np.asarray(values[t], dtype=features[key]["dtype"]).reshape(features[key]["shape"])
-                for key, values in arrays.items()
-            }
-            frame["task"] = task
-            ds.add_frame(frame)
-        ds.save_episode()
-    ds.finalize()
-    return Path(root)
+    return write_episodes(root, repo_id, fps, features, episodes)
 
 
 def toy_episodes(kinds: list[str], length: int = 30, seed: int = 0) -> list[dict]:
     """Toy-reach episodes as arrays in the toy dataset's feature names (no camera)."""
     rng = np.random.default_rng(seed)
     config = ToyReachConfig(episode_length=length)
-    episodes = []
-    for kind in kinds:
-        ep = generate_episode(kind, rng, config)
-        episodes.append(
-            {
-                "observation.state": ep["state"],
-                "observation.environment_state": ep["env"],
-                "action": ep["action"],
-                "next.success": ep["success"][:, None],
-            }
-        )
-    return episodes
+    return [episode_arrays(generate_episode(kind, rng, config)) for kind in kinds]
 
 
 def _toy(tmp_path_factory, name: str, config: ToyReachConfig, repo_id: str = TOY_REPO_ID) -> Toy:
-    from lerobot_sbr.sim.toy_reach import write_toy_reach_dataset
-
     root = write_toy_reach_dataset(tmp_path_factory.mktemp(name) / "toy", config, repo_id=repo_id)
     return Toy(repo_id, root, tree_hashes(root))
 

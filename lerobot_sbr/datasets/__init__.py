@@ -5,5 +5,6 @@
 - :mod:`.camera_features`: camera frames turned into state blocks (frozen encoders or scratch frames).
 - :mod:`.feature_cache`: the on-disk cache of those features.
 - :mod:`.writing`: the output dataset written through LeRobot's writer, staged and moved into place.
+- :mod:`.episode_writer`: a dataset written episode by episode from arrays (generated datasets, tests).
 - :mod:`.retrieval_output`: the report and per-frame arrays beside the output, and the dataset card text.
 """

@@ -1,28 +1,43 @@
-"""Camera frames in the state: frozen image features (R3M, ResNet-18) or low-resolution frames (scratch)."""
+"""Camera frames in the state: frozen image features (R3M, ResNet-18) or low-resolution frames (scratch).
+
+:func:`camera_features` makes one pass per camera: the frames are decoded (:mod:`.camera_frames`), encoded
+(:mod:`lerobot_sbr.frozen_encoders`), stored in the feature cache (:mod:`.feature_cache`, which serves the
+next run without decoding) and returned as the camera's state block.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import logging
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch.nn import functional as F  # noqa: N812
 from tqdm.auto import tqdm
 
-from lerobot_sbr.datasets.camera_frames import camera_keys, iter_episode_frames
-from lerobot_sbr.datasets.feature_cache import FeatureCache, cache_key, default_cache_dir
+from lerobot_sbr.datasets.camera_frames import camera_keys, iter_source_frames
+from lerobot_sbr.datasets.feature_cache import FeatureCache, default_cache_dir
 from lerobot_sbr.datasets.reading import SourceData
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.frozen_encoders import file_sha256, load_imagenet_resnet18, load_r3m, resolve_r3m_weights
+from lerobot_sbr.frozen_encoders import (
+    INPUT_SIZE,
+    file_sha256,
+    load_imagenet_resnet18,
+    load_r3m,
+    resize_frames,
+    resolve_r3m_weights,
+    resolve_resnet18_weights,
+)
 
 logger = logging.getLogger(__name__)
 
 IMAGE_FEATURES = ("r3m18", "r3m34", "r3m50", "resnet18", "scratch", "none")
 PRETRAINED = ("r3m18", "r3m34", "r3m50", "resnet18")
+
+FrameEncoder = Callable[[torch.Tensor], np.ndarray]
 
 
 @dataclass
@@ -50,7 +65,22 @@ class ImageFeatureOptions:
     device: str = "cpu"
     batch_size: int = 64
     progress: bool = True
-    stats: dict = field(default_factory=dict)
+
+
+@dataclass
+class CameraFeatures:
+    """The camera state blocks of one dataset.
+
+    Attributes:
+        kind: The resolved kind (``none`` when no cameras are used).
+        blocks: Camera key -> float32 ``(N, d)`` features, or the scratch frames ``(N, 3, s, s)`` uint8.
+        stats: What computing them took, as the report's ``image_features.cache`` shows it: ``cache_hits``,
+            ``cache_misses`` (cameras), ``decode_s``, ``encode_s`` (seconds); a key appears once it happened.
+    """
+
+    kind: str
+    blocks: dict[str, np.ndarray]
+    stats: dict
 
 
 def resolve_kind(options: ImageFeatureOptions, dataset) -> tuple[str, list[str]]:
@@ -69,29 +99,73 @@ def resolve_kind(options: ImageFeatureOptions, dataset) -> tuple[str, list[str]]
     return kind, keys if kind != "none" else []
 
 
-def _weights_identity(kind: str, options: ImageFeatureOptions) -> tuple[str, Path | None]:
+def camera_features(source: SourceData, options: ImageFeatureOptions) -> CameraFeatures:
+    """The camera state blocks for every frame of ``source``, from the feature cache when possible.
+
+    Per camera: a cache hit is the block; a miss decodes the camera's frames, encodes them (the encoder is
+    loaded on the first miss) and caches the result.
+
+    Raises:
+        SBRError: Unknown kind or cameras, missing weights, or frames that do not decode to the dataset's
+            frame count.
+    """
+    kind, keys = resolve_kind(options, source.dataset)
+    stats: dict = {}
+    if kind == "none":
+        return CameraFeatures(kind, {}, stats)
+    weights = _weights_path(kind, options)
+    weights_id = f"scratch-{options.scratch_size}" if weights is None else file_sha256(weights, 16)
+    cache = FeatureCache(options.cache_dir or default_cache_dir())
+    n_frames = len(source.episode_index)
+    encoder: FrameEncoder | None = None
+    blocks: dict[str, np.ndarray] = {}
+    for key in keys:
+        fields = _cache_fields(source, key, kind, weights_id, options)
+        block = cache.load(fields)
+        _count(stats, "cache_hits" if block is not None else "cache_misses")
+        if block is None:
+            if encoder is None:
+                encoder = _frame_encoder(kind, weights, options)
+            frames = iter_source_frames(source, key)
+            block = _encode_frames(frames, n_frames, encoder, f"{key} ({kind})", options, stats)
+            _check_block(block, n_frames, key, kind)
+            cache.save(fields, block)
+        blocks[key] = block
+    return CameraFeatures(kind, blocks, stats)
+
+
+def _count(stats: dict, name: str, amount: float = 1) -> None:
+    stats[name] = stats.get(name, 0) + amount
+
+
+def _weights_path(kind: str, options: ImageFeatureOptions) -> Path | None:
+    """The encoder's weights file (None for ``scratch``), found before any cache lookup: its hash is part
+    of the cache key."""
     if kind == "scratch":
-        return f"scratch-{options.scratch_size}", None
+        return None
     if kind == "resnet18":
-        from lerobot_sbr.frozen_encoders import RESNET18_IMAGENET_FILE
-
-        path = Path(
-            options.resnet_weights or Path(torch.hub.get_dir()) / "checkpoints" / RESNET18_IMAGENET_FILE
-        )
-        if not path.exists():
-            load_imagenet_resnet18(options.resnet_weights)  # raises the error that names the fix
-    else:
-        path = resolve_r3m_weights(kind, options.r3m_weights)
-    return file_sha256(path, 16), path
+        return resolve_resnet18_weights(options.resnet_weights)
+    return resolve_r3m_weights(kind, options.r3m_weights)
 
 
-def _load_encoder(kind: str, options: ImageFeatureOptions, path: Path):
-    if kind == "resnet18":
-        return load_imagenet_resnet18(str(path))
-    return load_r3m(kind, str(path))
+def _cache_fields(
+    source: SourceData, key: str, kind: str, weights_id: str, options: ImageFeatureOptions
+) -> dict:
+    """Everything one camera's block depends on: the cache entry's identity."""
+    return {
+        "dataset": _dataset_fingerprint(source.dataset, key),
+        "camera": key,
+        "encoder": kind,
+        "weights": weights_id,
+        "resolution": options.scratch_size if kind == "scratch" else INPUT_SIZE,
+        "source_shape": list(source.dataset.meta.features[key]["shape"]),
+        "frames": int(len(source.episode_index)),
+    }
 
 
 def _dataset_fingerprint(dataset, key: str) -> dict:
+    """The dataset's identity for camera ``key``: names, sizes and modification times of the files the
+    camera's frames come from (hashing their contents would cost as much as decoding them)."""
     root = Path(dataset.root).resolve()
     files = [root / "meta" / "info.json", *sorted((root / "meta" / "episodes").rglob("*.parquet"))]
     files += sorted((root / "videos" / key).rglob("*.mp4")) if (root / "videos" / key).exists() else []
@@ -110,89 +184,68 @@ def _dataset_fingerprint(dataset, key: str) -> dict:
     }
 
 
+def _frame_encoder(kind: str, weights: Path | None, options: ImageFeatureOptions) -> FrameEncoder:
+    """Turns a float batch of frames ``(B, 3, H, W)`` in [0, 255] on the device into the block's rows:
+    float32 features for pretrained encoders (fp16 autocast on CUDA), uint8 ``(B, 3, s, s)`` for
+    ``scratch``."""
+    if kind == "scratch":
+        size = (options.scratch_size, options.scratch_size)
+        return lambda batch: resize_frames(batch, size).round().clamp(0, 255).to(torch.uint8).cpu().numpy()
+    model = load_imagenet_resnet18(str(weights)) if kind == "resnet18" else load_r3m(kind, str(weights))
+    model = model.to(options.device)
+    use_half = torch.device(options.device).type == "cuda"
+
+    def encode(batch: torch.Tensor) -> np.ndarray:
+        with torch.autocast("cuda", dtype=torch.float16, enabled=use_half):
+            return model(batch).float().cpu().numpy()
+
+    return encode
+
+
 @torch.no_grad()
-def _extract(source: SourceData, key: str, kind: str, encoder, options: ImageFeatureOptions) -> np.ndarray:
-    """Decodes every episode of one camera once and encodes (or downsamples) it in batches."""
+def _encode_frames(
+    frames: Iterable[torch.Tensor],
+    total: int,
+    encoder: FrameEncoder,
+    name: str,
+    options: ImageFeatureOptions,
+    stats: dict,
+) -> np.ndarray:
+    """Runs ``encoder`` over uint8 frame chunks in batches of ``options.batch_size``.
+
+    Args:
+        frames: The chunks, decoded as they are iterated.
+        total: Frames expected (for the progress bar).
+        encoder: See :func:`_frame_encoder`.
+        name: What the progress bar names.
+        options: Device, batch size, progress.
+        stats: Gets the seconds spent decoding (waiting on ``frames``) and encoding added.
+    """
     device = torch.device(options.device)
-    use_half = device.type == "cuda"
     out: list[np.ndarray] = []
-    total = len(source.episode_index)
-    bar = tqdm(total=total, desc=f"Embedding {key} ({kind})", unit="frame", disable=not options.progress)
+    bar = tqdm(total=total, desc=f"Embedding {name}", unit="frame", disable=not options.progress)
     t_decode = t_encode = 0.0
-    for ep in source.episodes:
-        start = source.row_of_episode_start[ep]
-        rows = slice(start, start + source.episode_lengths[ep])
+    t0 = time.perf_counter()
+    for chunk in frames:
+        t1 = time.perf_counter()
+        t_decode += t1 - t0
+        for i in range(0, len(chunk), options.batch_size):
+            out.append(encoder(chunk[i : i + options.batch_size].to(device, non_blocking=True).float()))
+        bar.update(len(chunk))
         t0 = time.perf_counter()
-        for frames in iter_episode_frames(source.dataset, key, ep, rows):
-            t1 = time.perf_counter()
-            t_decode += t1 - t0
-            for i in range(0, len(frames), options.batch_size):
-                batch = frames[i : i + options.batch_size].to(device, non_blocking=True).float()
-                if kind == "scratch":
-                    small = F.interpolate(
-                        batch,
-                        size=(options.scratch_size,) * 2,
-                        mode="bilinear",
-                        antialias=True,
-                        align_corners=False,
-                    )
-                    out.append(small.round().clamp(0, 255).to(torch.uint8).cpu().numpy())
-                else:
-                    with torch.autocast("cuda", dtype=torch.float16, enabled=use_half):
-                        out.append(encoder(batch).float().cpu().numpy())
-            bar.update(len(frames))
-            t0 = time.perf_counter()
-            t_encode += t0 - t1
+        t_encode += t0 - t1
     bar.close()
-    options.stats.setdefault("decode_s", 0.0)
-    options.stats.setdefault("encode_s", 0.0)
-    options.stats["decode_s"] += t_decode
-    options.stats["encode_s"] += t_encode
-    array = np.concatenate(out) if out else np.zeros((0,), np.float32)
-    if len(array) != total:
+    _count(stats, "decode_s", t_decode)
+    _count(stats, "encode_s", t_encode)
+    return np.concatenate(out) if out else np.zeros((0,), np.float32)
+
+
+def _check_block(block: np.ndarray, frames: int, key: str, kind: str) -> None:
+    """Raises :class:`SBRError` unless ``block`` has a row per frame, all finite."""
+    if len(block) != frames:
         raise SBRError(
-            f"Decoded {len(array)} frames of {key} where the dataset has {total}; the videos may be "
+            f"Decoded {len(block)} frames of {key} where the dataset has {frames}; the videos may be "
             "corrupt or out of sync with the data files."
         )
-    if kind != "scratch" and not np.isfinite(array).all():
+    if kind != "scratch" and not np.isfinite(block).all():
         raise SBRError(f"The {kind} features of {key} hold NaN or inf; check the weights file.")
-    return array
-
-
-def camera_arrays(source: SourceData, options: ImageFeatureOptions) -> tuple[str, dict[str, np.ndarray]]:
-    """Per-camera arrays for every frame of ``source``, from the cache when possible.
-
-    Returns:
-        The kind used and ``{camera key: array}``: float32 ``(N, D)`` features for pretrained encoders,
-        uint8 ``(N, 3, s, s)`` frames for ``scratch``; empty for ``none``.
-    """
-    kind, keys = resolve_kind(options, source.dataset)
-    if kind == "none":
-        return kind, {}
-    weights_id, weights_path = _weights_identity(kind, options)
-    cache = FeatureCache(options.cache_dir or default_cache_dir())
-    encoder = None
-    arrays: dict[str, np.ndarray] = {}
-    for key in keys:
-        shape = source.dataset.meta.features[key]["shape"]
-        fields = {
-            "dataset": _dataset_fingerprint(source.dataset, key),
-            "camera": key,
-            "encoder": kind,
-            "weights": weights_id,
-            "resolution": options.scratch_size if kind == "scratch" else 224,
-            "source_shape": list(shape),
-            "frames": int(len(source.episode_index)),
-        }
-        entry = cache_key(fields)
-        cached = cache.load(entry)
-        if cached is not None:
-            options.stats["cache_hits"] = options.stats.get("cache_hits", 0) + 1
-            arrays[key] = cached
-            continue
-        options.stats["cache_misses"] = options.stats.get("cache_misses", 0) + 1
-        if encoder is None and kind != "scratch":
-            encoder = _load_encoder(kind, options, weights_path).to(options.device)
-        arrays[key] = _extract(source, key, kind, encoder, options)
-        cache.save(entry, arrays[key], fields)
-    return kind, arrays

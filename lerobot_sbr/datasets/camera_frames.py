@@ -4,12 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from lerobot_sbr.datasets.reading import IMAGE_PREFIX
 from lerobot_sbr.errors import SBRError
+
+if TYPE_CHECKING:
+    from lerobot_sbr.datasets.reading import SourceData
 
 DEFAULT_MAX_FRAMES = 256
 
@@ -79,6 +83,18 @@ def iter_episode_frames(
                 batch = (batch.float() * (255.0 if batch.is_floating_point() else 1.0)).round().clamp(0, 255)
                 batch = batch.to(torch.uint8)
             yield batch.contiguous()
+
+
+def iter_source_frames(source: SourceData, key: str) -> Iterator[torch.Tensor]:
+    """Yields every frame of camera ``key`` of ``source`` in row order, as uint8 ``(T, 3, H, W)`` chunks.
+
+    Rows are stored episode by episode (:func:`~lerobot_sbr.datasets.reading.read_source` checks it), so
+    the episodes are decoded one after the other with :func:`iter_episode_frames`.
+    """
+    for episode in source.episodes:
+        start = source.row_of_episode_start[episode]
+        rows = slice(start, start + source.episode_lengths[episode])
+        yield from iter_episode_frames(source.dataset, key, episode, rows)
 
 
 def decode_episode_frames(dataset, key: str, episode: int, rows: slice) -> np.ndarray:

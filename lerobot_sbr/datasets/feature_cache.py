@@ -29,11 +29,13 @@ def cache_key(fields: dict) -> str:
 
 
 def _array_digest(array: np.ndarray) -> str:
+    # Not hashlib.file_digest: the checksum is of the array in memory, the bytes just loaded or saved.
     return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
 
 
 class FeatureCache:
-    """Arrays stored as ``<key>.npy`` with a ``<key>.json`` sidecar holding the key fields and a checksum.
+    """Arrays stored as ``<key>.npy`` with a ``<key>.json`` sidecar holding the key fields and a checksum;
+    ``<key>`` is :func:`cache_key` of the fields that identify the entry.
 
     The array is written to a temporary file and renamed into place before the sidecar is, so an entry is
     only visible once complete; an entry whose checksum, shape or dtype does not match is treated as a miss
@@ -49,9 +51,9 @@ class FeatureCache:
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.root / f"{key}.npy", self.root / f"{key}.json"
 
-    def load(self, key: str) -> np.ndarray | None:
-        """Returns the cached array, or None when missing or corrupt."""
-        data_path, meta_path = self._paths(key)
+    def load(self, fields: dict) -> np.ndarray | None:
+        """Returns the array cached under ``fields``, or None when missing or corrupt."""
+        data_path, meta_path = self._paths(cache_key(fields))
         if not meta_path.exists() or not data_path.exists():
             return None
         try:
@@ -71,10 +73,10 @@ class FeatureCache:
             return None
         return array
 
-    def save(self, key: str, array: np.ndarray, fields: dict) -> Path:
-        """Writes ``array`` atomically under ``key``; returns the data path."""
+    def save(self, fields: dict, array: np.ndarray) -> Path:
+        """Writes ``array`` atomically under ``fields``; returns the data path."""
         self.root.mkdir(parents=True, exist_ok=True)
-        data_path, meta_path = self._paths(key)
+        data_path, meta_path = self._paths(cache_key(fields))
         suffix = f".tmp-{os.getpid()}"
         tmp_data = data_path.with_name(data_path.name + suffix)
         tmp_meta = meta_path.with_name(meta_path.name + suffix)

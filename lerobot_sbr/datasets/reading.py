@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
+from lerobot_sbr.engine.standardize import check_finite
+from lerobot_sbr.episode_ranges import expand_ranges, parse_ranges
 from lerobot_sbr.errors import SBRError
 
 logger = logging.getLogger(__name__)
@@ -61,6 +63,11 @@ class SourceData:
 
 
 def _check_codebase_version(root: Path, flag: str = "--root") -> None:
+    """Raises :class:`SBRError` unless ``root`` holds a LeRobotDataset of format v3.
+
+    Not LeRobot's ``check_version_compatibility``: it lets newer major versions through, only warns on older
+    minor ones, and raises ``NotImplementedError`` for formats before v2.1.
+    """
     info_path = root / "meta" / "info.json"
     if not info_path.exists():
         raise SBRError(
@@ -176,42 +183,18 @@ def read_source(dataset) -> SourceData:
         dataset, Path(dataset.root), episode_index, frame_index, blocks, actions, lengths, tasks, starts
     )
     for name, values in source.blocks + [("action", actions)]:
-        _check_finite_frames(name, values, episode_index, frame_index)
+        check_finite(name, values, episode_index, frame_index)
     return source
 
 
-def _check_finite_frames(name: str, values: np.ndarray, episode_index: np.ndarray, frame_index: np.ndarray):
-    bad = ~np.isfinite(values).all(axis=1)
-    if bad.any():
-        rows = np.flatnonzero(bad)
-        eps = sorted(set(episode_index[rows].tolist()))
-        raise SBRError(
-            f"'{name}' holds NaN or inf in {len(rows)} frame(s) of episode(s) {eps[:10]} (first: episode "
-            f"{episode_index[rows[0]]}, frame {frame_index[rows[0]]}). Remove those episodes with "
-            "lerobot.datasets.delete_episodes, or fix the recording, before retrieval."
-        )
+def parse_episode_list(text: str, available: set[int] | None = None) -> list[int]:
+    """Parses ``--expert-episodes`` (``"0-19,25"``) into sorted indices.
 
-
-def parse_episode_list(text: str) -> list[int]:
-    """Parses ``"0-19,25"`` into ``[0, ..., 19, 25]``."""
-    episodes: set[int] = set()
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                if hi < lo:
-                    raise ValueError
-                episodes.update(range(lo, hi + 1))
-            else:
-                episodes.add(int(part))
-        except ValueError as e:
-            raise SBRError(f"Cannot read episode list {text!r} at {part!r}; write it like '0-19,25'.") from e
-    if not episodes:
-        raise SBRError(f"Episode list {text!r} is empty; write it like '0-19,25'.")
-    return sorted(episodes)
+    Args:
+        text: The list.
+        available: The dataset's episodes; a huge range is clipped to them before it is expanded.
+    """
+    return expand_ranges(parse_ranges(text, "episode list (--expert-episodes)"), available)
 
 
 def select_expert_episodes(
@@ -230,7 +213,7 @@ def select_expert_episodes(
         )
     available = set(source.episodes)
     if episodes is not None:
-        selected = parse_episode_list(episodes)
+        selected = parse_episode_list(episodes, available)
         unknown = [e for e in selected if e not in available]
         if unknown:
             raise SBRError(
@@ -265,21 +248,37 @@ def select_expert_episodes(
     return selected
 
 
-def comparable_features(features: dict) -> dict:
-    """The user features of a dataset with what must match between two datasets (dtype, shape)."""
-    return {k: (v["dtype"], tuple(v["shape"])) for k, v in features.items() if k not in DEFAULT_KEYS}
+def _user_features(features: dict) -> dict:
+    """The features of a dataset other than the columns every LeRobotDataset has."""
+    return {k: v for k, v in features.items() if k not in DEFAULT_KEYS}
+
+
+def _differing_fields(a: dict, b: dict) -> str:
+    """The fields in which two entries of one feature differ, comma-separated (e.g. ``shape, names``)."""
+    fields = [f for f in sorted(set(a) | set(b)) if a.get(f) != b.get(f)]
+    return ", ".join(fields)
 
 
 def check_same_features(main, expert) -> None:
-    """Raises :class:`SBRError` when an expert dataset's features or fps differ from the main dataset's."""
-    a, b = comparable_features(main.meta.features), comparable_features(expert.meta.features)
-    if a != b:
+    """Raises :class:`SBRError` when an expert dataset's features or fps differ from the main dataset's.
+
+    The features must be equal as LeRobot's ``features_equal_for_merge`` sees them (dtype, shape, names
+    and video info, video-encoder settings aside), the columns every dataset has left out.
+    """
+    from lerobot.datasets.feature_utils import features_equal_for_merge
+
+    a, b = _user_features(main.meta.features), _user_features(expert.meta.features)
+    if not features_equal_for_merge(a, b):
         only_main = sorted(set(a) - set(b))
         only_expert = sorted(set(b) - set(a))
-        differ = sorted(k for k in set(a) & set(b) if a[k] != b[k])
+        differ = [
+            f"{k} ({_differing_fields(a[k], b[k])})"
+            for k in sorted(set(a) & set(b))
+            if not features_equal_for_merge({k: a[k]}, {k: b[k]})
+        ]
         raise SBRError(
             "The expert dataset's features differ from the main dataset's: "
-            f"only in main {only_main}, only in expert {only_expert}, different dtype/shape {differ}. "
+            f"only in main {only_main}, only in expert {only_expert}, different {differ}. "
             "Both datasets must be recorded with the same robot and cameras."
         )
     if main.meta.fps != expert.meta.fps:

@@ -19,8 +19,9 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from lerobot_sbr.constants import NOT_RETRIEVED
+from lerobot_sbr.engine.layers import mlp
 from lerobot_sbr.engine.search import SearchResult, step_weights
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 logger = logging.getLogger(__name__)
 
@@ -54,14 +55,21 @@ class IlidConfig:
     lr: float = 1e-3
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        """Raises :class:`SBRError` on values out of range."""
+        """Raises :class:`ParameterError` naming the first field out of range; construction runs it too."""
         if self.k < 1:
-            raise SBRError(f"K (--k) must be >= 1, got {self.k}.")
+            raise ParameterError("k", f"k (K, the lookahead) must be >= 1, got {self.k}.")
         if not 0 < self.gamma <= 1:
-            raise SBRError(f"γ (--gamma) must be in (0, 1], got {self.gamma}.")
+            raise ParameterError("gamma", f"gamma (γ) must be in (0, 1], got {self.gamma}.")
         if not 0 < self.threshold < 1:
-            raise SBRError(f"The discriminator threshold must be in (0, 1), got {self.threshold}.")
+            raise ParameterError(
+                "threshold",
+                f"threshold (the discriminator's expert probability) must be in (0, 1), "
+                f"got {self.threshold}.",
+            )
 
 
 def train_discriminator(
@@ -72,14 +80,7 @@ def train_discriminator(
     generator = torch.Generator().manual_seed(config.seed)
     x_e = torch.as_tensor(np.asarray(expert_states, np.float32))
     x_o = torch.as_tensor(np.asarray(imperfect_states, np.float32))
-    dim = x_e.shape[1]
-    model = nn.Sequential(
-        nn.Linear(dim, config.hidden_dim),
-        nn.ReLU(),
-        nn.Linear(config.hidden_dim, config.hidden_dim),
-        nn.ReLU(),
-        nn.Linear(config.hidden_dim, 1),
-    )
+    model = mlp(x_e.shape[1], config.hidden_dim, 1, num_layers=2, layer_norm=False)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     loss_fn = nn.BCEWithLogitsLoss()
     labels = torch.cat([torch.ones(config.batch_size), torch.zeros(config.batch_size)])
@@ -135,7 +136,6 @@ def ilid_select(
     ``f_values`` holds one row: the discriminator's expert probability of each imperfect frame, and
     ``radius`` is the probability threshold.
     """
-    config.validate()
     if len(expert_states) == 0 or len(imperfect_states) == 0:
         raise SBRError("ILID needs both expert and imperfect frames.")
     with torch.enable_grad():

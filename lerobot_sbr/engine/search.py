@@ -5,13 +5,13 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import torch
 
 from lerobot_sbr.constants import NOT_RETRIEVED
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 SearchMode = Literal["literal", "trace"]
 SEARCH_MODES: tuple[str, ...] = ("literal", "trace")
@@ -43,22 +43,27 @@ class SearchConfig:
     device: str = "cpu"
     dtype: str = "float32"
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        """Raises :class:`SBRError` naming the parameter out of range."""
+        """Raises :class:`ParameterError` naming the first field out of range; construction runs it too."""
         if not 0 <= self.delta < 1:
-            raise SBRError(
-                f"δ (--delta) must be in [0, 1), got {self.delta}. Values near 1 are typical (0.9-0.99)."
+            raise ParameterError(
+                "delta",
+                f"delta (δ) must be in [0, 1), got {self.delta}. Values near 1 are typical (0.9-0.99).",
             )
         if int(self.k) != self.k or self.k < 1:
-            raise SBRError(f"K (--k) must be an integer >= 1, got {self.k}.")
+            raise ParameterError("k", f"k (K) must be an integer >= 1, got {self.k}.")
         if not 0 < self.gamma <= 1:
-            raise SBRError(f"γ (--gamma) must be in (0, 1], got {self.gamma}.")
+            raise ParameterError("gamma", f"gamma (γ) must be in (0, 1], got {self.gamma}.")
         if self.mode not in SEARCH_MODES:
-            raise SBRError(f"Unknown search mode {self.mode!r}; choose one of {', '.join(SEARCH_MODES)}.")
-        if self.query_chunk < 1 or self.reference_chunk < 1:
-            raise SBRError("Chunk sizes must be >= 1.")
+            raise ParameterError("mode", f"mode must be one of {', '.join(SEARCH_MODES)}, got {self.mode!r}.")
+        for name in ("query_chunk", "reference_chunk"):
+            if getattr(self, name) < 1:
+                raise ParameterError(name, f"{name} must be >= 1, got {getattr(self, name)}.")
         if self.dtype not in ("float32", "float64"):
-            raise SBRError(f"dtype must be float32 or float64, got {self.dtype!r}.")
+            raise ParameterError("dtype", f"dtype must be float32 or float64, got {self.dtype!r}.")
 
 
 @dataclass
@@ -200,7 +205,55 @@ def backward_search(
     Returns:
         The per-frame retrieval step and weight, F per step, the radius and per-step counts.
     """
-    config.validate()
+    z_e, z_o, episode_index = _checked_inputs(
+        expert_latents, imperfect_latents, imperfect_episode_index, config
+    )
+    # cdist's matrix-product form loses small distances between points far from the origin; centring keeps
+    # float32 results close to the exact ones without changing any distance.
+    center = (z_e.sum(0) + z_o.sum(0)) / (len(z_e) + len(z_o))
+    z_e = z_e - center
+    z_o = z_o - center
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    dist = nearest_distances(z_o, z_e, config.query_chunk, config.reference_chunk)
+    timings["expert_pass"] = time.perf_counter() - t0
+    d = dist.double().cpu().numpy()
+    d_min, d_max = float(d.min()), float(d.max())
+    if d_max - d_min <= distance_noise(z_e, z_o, d_max):
+        raise SBRError(
+            "Every imperfect frame is equally far from the expert set, so F is undefined; "
+            "the states (or the embedding) carry no information to search with."
+        )
+    radius = d_max - config.delta * (d_max - d_min)
+    t1 = time.perf_counter()
+    trace = _search_steps(z_o, dist, d, d_min, d_max, episode_index, config)
+    timings["search_steps"] = time.perf_counter() - t1
+    logger.info("SBR search: radius %.4f, retrieved per step %s", radius, trace.counts)
+    return SearchResult(
+        step=trace.step,
+        weight=step_weights(trace.step, config.gamma),
+        f_values=np.stack(trace.f_history),
+        radius=radius,
+        d_min=d_min,
+        d_max=d_max,
+        counts=trace.counts,
+        reached_counts=trace.reached_counts,
+        expert_like=trace.expert_like,
+        seconds=timings,
+    )
+
+
+def _checked_inputs(
+    expert_latents: np.ndarray | torch.Tensor,
+    imperfect_latents: np.ndarray | torch.Tensor,
+    imperfect_episode_index: np.ndarray,
+    config: SearchConfig,
+) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    """The embeddings as tensors of the search dtype and device, and the episode index as an array.
+
+    Raises:
+        SBRError: When the shapes disagree, a set is empty or an embedding is not finite.
+    """
     dtype = getattr(torch, config.dtype)
     z_e = torch.as_tensor(np.asarray(expert_latents), dtype=dtype, device=config.device)
     z_o = torch.as_tensor(np.asarray(imperfect_latents), dtype=dtype, device=config.device)
@@ -219,50 +272,50 @@ def backward_search(
     for name, z in (("expert", z_e), ("imperfect", z_o)):
         if not torch.isfinite(z).all():
             raise SBRError(f"The {name} embeddings hold NaN or inf; check the states for NaN/inf values.")
+    return z_e, z_o, episode_index
 
-    # cdist's matrix-product form loses small distances between points far from the origin; centring keeps
-    # float32 results close to the exact ones without changing any distance.
-    center = (z_e.sum(0) + z_o.sum(0)) / (len(z_e) + len(z_o))
-    z_e = z_e - center
-    z_o = z_o - center
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    dist = nearest_distances(z_o, z_e, config.query_chunk, config.reference_chunk)
-    timings["expert_pass"] = time.perf_counter() - t0
-    d = dist.double().cpu().numpy()
-    d_min, d_max = float(d.min()), float(d.max())
-    if d_max - d_min <= distance_noise(z_e, z_o, d_max):
-        raise SBRError(
-            "Every imperfect frame is equally far from the expert set, so F is undefined; "
-            "the states (or the embedding) carry no information to search with."
-        )
+
+class _StepTrace(NamedTuple):
+    """What the search steps produced (see :class:`SearchResult` for each field)."""
+
+    step: np.ndarray
+    f_history: list[np.ndarray]
+    counts: list[int]
+    reached_counts: list[int]
+    expert_like: np.ndarray
+
+
+def _search_steps(
+    z_o: torch.Tensor,
+    dist: torch.Tensor,
+    d: np.ndarray,
+    d_min: float,
+    d_max: float,
+    episode_index: np.ndarray,
+    config: SearchConfig,
+) -> _StepTrace:
+    """Runs up to K steps, each retrieving the unretrieved predecessors of reached frames.
+
+    Args:
+        z_o: Centred imperfect embeddings, shape (N_o, D).
+        dist: Distance of each imperfect frame to the expert set, updated in place to the reference set.
+        d: ``dist`` as float64 numpy.
+        d_min: Smallest expert distance, fixed for all steps.
+        d_max: Largest expert distance, fixed for all steps.
+        episode_index: Episode of each imperfect frame.
+        config: The search parameters.
+    """
     span = d_max - d_min
-    radius = d_max - config.delta * span
-
     has_pred = predecessor_valid(episode_index)
     step = np.full(len(d), NOT_RETRIEVED, dtype=np.int64)
-    f_history: list[np.ndarray] = []
-    counts: list[int] = []
-    reached_counts: list[int] = []
-    expert_like = None
-    t1 = time.perf_counter()
+    expert_like = (d_max - d) / span > config.delta
+    trace = _StepTrace(step, [], [], [], expert_like)
     for k in range(config.k):
         f = (d_max - d) / span
-        f_history.append(f.astype(np.float32))
-        above = f > config.delta
-        if expert_like is None:
-            expert_like = above.copy()
-        remaining = step == NOT_RETRIEVED
-        reached = above & remaining if config.mode == "literal" else above
-        reached_counts.append(int(reached.sum()))
-        candidates = np.zeros(len(d), dtype=bool)
-        candidates[:-1] = reached[1:] & has_pred[1:]
-        if config.mode == "literal":
-            candidates &= ~above & remaining
-        else:
-            candidates &= ~expert_like & remaining
-        new = np.flatnonzero(candidates)
-        counts.append(len(new))
+        trace.f_history.append(f.astype(np.float32))
+        new, num_reached = _step_frames(f, step, expert_like, has_pred, config)
+        trace.reached_counts.append(num_reached)
+        trace.counts.append(len(new))
         if len(new) == 0:
             break
         step[new] = k
@@ -270,18 +323,32 @@ def backward_search(
         nearest_distances(z_o, z_o[new_t], config.query_chunk, config.reference_chunk, out=dist)
         dist[new_t] = 0
         d = dist.double().cpu().numpy()
-    timings["search_steps"] = time.perf_counter() - t1
-    weight = step_weights(step, config.gamma)
-    logger.info("SBR search: radius %.4f, retrieved per step %s", radius, counts)
-    return SearchResult(
-        step=step,
-        weight=weight,
-        f_values=np.stack(f_history),
-        radius=radius,
-        d_min=d_min,
-        d_max=d_max,
-        counts=counts,
-        reached_counts=reached_counts,
-        expert_like=expert_like,
-        seconds=timings,
-    )
+    return trace
+
+
+def _step_frames(
+    f: np.ndarray, step: np.ndarray, expert_like: np.ndarray, has_pred: np.ndarray, config: SearchConfig
+) -> tuple[np.ndarray, int]:
+    """The frames one step retrieves, and how many frames it finds reached (F > δ).
+
+    Args:
+        f: F of every imperfect frame at this step.
+        step: Retrieval step so far, ``NOT_RETRIEVED`` where none.
+        expert_like: Frames with F_0 > δ.
+        has_pred: Frames whose previous row is their predecessor in the same episode.
+        config: The search parameters (δ and the mode).
+
+    Returns:
+        ``(rows, num_reached)``: the rows retrieved at this step, in increasing order, and the number of
+        reached frames (in ``literal`` mode, only those not yet retrieved).
+    """
+    above = f > config.delta
+    remaining = step == NOT_RETRIEVED
+    reached = above & remaining if config.mode == "literal" else above
+    candidates = np.zeros(len(f), dtype=bool)
+    candidates[:-1] = reached[1:] & has_pred[1:]
+    if config.mode == "literal":
+        candidates &= ~above & remaining
+    else:
+        candidates &= ~expert_like & remaining
+    return np.flatnonzero(candidates), int(reached.sum())

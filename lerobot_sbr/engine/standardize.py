@@ -11,20 +11,42 @@ from lerobot_sbr.errors import SBRError
 _MIN_STD = 1e-6
 
 
-def check_finite(name: str, values: np.ndarray) -> None:
-    """Raises :class:`SBRError` naming the first row that holds a NaN or an infinity.
+def check_finite(
+    name: str,
+    values: np.ndarray,
+    episode_index: np.ndarray | None = None,
+    frame_index: np.ndarray | None = None,
+) -> None:
+    """Raises :class:`SBRError` naming where the first NaN or infinity of ``values`` is.
+
+    Without ``episode_index`` and ``frame_index`` the message names rows; with them it names the episodes
+    and the first bad frame (and ``name``, in quotes, as a dataset feature).
 
     Args:
         name: What the array holds, for the message.
         values: Array of shape (N, ...) to check.
+        episode_index: Episode of each row, shape (N,); give it with ``frame_index``.
+        frame_index: Frame of each row within its episode, shape (N,).
     """
+    if (episode_index is None) != (frame_index is None):
+        raise ValueError("Give both episode_index and frame_index, or neither.")
     values = np.asarray(values)
-    if values.size and not np.isfinite(values).all():
-        bad_rows = np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(axis=1))
+    if not values.size or np.isfinite(values).all():
+        return
+    bad_rows = np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(axis=1))
+    if episode_index is None:
         raise SBRError(
             f"{name} holds NaN or inf in {len(bad_rows)} row(s), first at row {int(bad_rows[0])}. "
             "Clean or drop those frames (e.g. with lerobot's delete_episodes) before retrieval."
         )
+    episode_index, frame_index = np.asarray(episode_index), np.asarray(frame_index)
+    episodes = sorted(set(episode_index[bad_rows].tolist()))
+    first = bad_rows[0]
+    raise SBRError(
+        f"'{name}' holds NaN or inf in {len(bad_rows)} frame(s) of episode(s) {episodes[:10]} "
+        f"(first: episode {episode_index[first]}, frame {frame_index[first]}). Remove those episodes with "
+        "lerobot.datasets.delete_episodes, or fix the recording, before retrieval."
+    )
 
 
 @dataclass

@@ -5,15 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-
-def _mlp(in_dim: int, hidden_dim: int, out_dim: int, num_layers: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    dim = in_dim
-    for _ in range(num_layers):
-        layers += [nn.Linear(dim, hidden_dim), nn.LayerNorm(hidden_dim), nn.ReLU()]
-        dim = hidden_dim
-    layers.append(nn.Linear(dim, out_dim))
-    return nn.Sequential(*layers)
+from lerobot_sbr.engine.layers import mlp
 
 
 class ConvImageEncoder(nn.Module):
@@ -76,16 +68,16 @@ class WorldModel(nn.Module):
         if self.image_shape is not None:
             cams, _, size, _ = self.image_shape
             self.image_encoder = ConvImageEncoder(size, image_feature_dim)
-            self.image_decoder = _mlp(latent_dim, hidden_dim, cams * 3 * size * size, 1)
+            self.image_decoder = mlp(latent_dim, hidden_dim, cams * 3 * size * size, 1)
             # Start from the mean frame: a random head would make the first losses ~pixels times too large.
             nn.init.zeros_(self.image_decoder[-1].weight)
             nn.init.zeros_(self.image_decoder[-1].bias)
             image_in = cams * image_feature_dim
             self.register_buffer("image_mean", torch.zeros(cams, 1, 1, 1))
             self.register_buffer("image_scale", torch.ones(cams, 1, 1, 1))
-        self.encoder = _mlp(state_dim + image_in, hidden_dim, latent_dim, num_layers)
-        self.dynamics = _mlp(latent_dim + action_dim, hidden_dim, latent_dim, num_layers)
-        self.decoder = _mlp(latent_dim, hidden_dim, state_dim, num_layers)
+        self.encoder = mlp(state_dim + image_in, hidden_dim, latent_dim, num_layers)
+        self.dynamics = mlp(latent_dim + action_dim, hidden_dim, latent_dim, num_layers)
+        self.decoder = mlp(latent_dim, hidden_dim, state_dim, num_layers)
 
     def set_image_stats(self, images: torch.Tensor) -> None:
         """Fits per-camera pixel statistics on uint8 frames ``(N, cameras, 3, size, size)``.

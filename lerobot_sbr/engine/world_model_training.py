@@ -12,7 +12,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lerobot_sbr.engine.world_model import WorldModel
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 EncoderMode = Literal["world_model", "autoencoder", "none"]
 ENCODER_MODES: tuple[str, ...] = ("world_model", "autoencoder", "none")
@@ -48,15 +48,18 @@ class WorldModelConfig:
     weight_decay: float = 1e-5
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        """Raises :class:`SBRError` on values out of range."""
+        """Raises :class:`ParameterError` naming the first field out of range; construction runs it too."""
         if not 0 < self.lam <= 1:
-            raise SBRError(f"World-model λ must be in (0, 1], got {self.lam}.")
+            raise ParameterError("lam", f"World-model lam (λ) must be in (0, 1], got {self.lam}.")
         for name in ("latent_dim", "hidden_dim", "num_layers", "steps", "batch_size"):
             if getattr(self, name) < 1:
-                raise SBRError(f"World-model {name} must be >= 1, got {getattr(self, name)}.")
+                raise ParameterError(name, f"World-model {name} must be >= 1, got {getattr(self, name)}.")
         if self.horizon < 0:
-            raise SBRError(f"World-model horizon must be >= 0, got {self.horizon}.")
+            raise ParameterError("horizon", f"World-model horizon must be >= 0, got {self.horizon}.")
 
 
 @dataclass
@@ -137,45 +140,96 @@ def train_world_model(
         The trained model (in eval mode) and a log of its losses.
     """
     if mode not in ("world_model", "autoencoder"):
-        raise SBRError(f"Cannot train an encoder for mode {mode!r}; use world_model or autoencoder.")
-    config.validate()
+        raise ParameterError(
+            "mode", f"Cannot train an encoder for mode {mode!r}; use world_model or autoencoder."
+        )
+    config.validate()  # the config is mutable: it may have changed since it was built
     states_t = torch.as_tensor(np.asarray(states, dtype=np.float32), device=device)
     actions_t = torch.as_tensor(np.asarray(actions, dtype=np.float32), device=device)
     if len(states_t) != len(actions_t) or len(states_t) != len(episode_index):
         raise SBRError("states, actions and episode_index must have one row per frame.")
     horizon = _effective_horizon(episode_index, config.horizon) if mode == "world_model" else 0
-    starts = torch.as_tensor(window_starts(episode_index, horizon), device=device)
-    offsets = torch.arange(horizon + 1, device=device)
-
+    windows = _Windows(
+        states=states_t,
+        actions=actions_t,
+        images=_image_tensor(images, len(states_t), device),
+        horizon=horizon,
+        starts=torch.as_tensor(window_starts(episode_index, horizon), device=device),
+        offsets=torch.arange(horizon + 1, device=device),
+    )
     generator = torch.Generator(device="cpu").manual_seed(config.seed)
     torch.manual_seed(config.seed)
-    images_t = None if images is None else torch.as_tensor(np.asarray(images), device=device)
-    if images_t is not None and (
-        images_t.dtype != torch.uint8 or images_t.ndim != 5 or len(images_t) != len(states_t)
-    ):
+    model = _new_model(windows, config, device)
+    log = _fit(model, windows, config, mode, generator, progress)
+    model.eval()
+    return model, log
+
+
+@dataclass
+class _Windows:
+    """The training frames on the device, and the first frame of every window of ``horizon + 1`` frames."""
+
+    states: torch.Tensor
+    actions: torch.Tensor
+    images: torch.Tensor | None
+    horizon: int
+    starts: torch.Tensor
+    offsets: torch.Tensor
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> torch.Tensor:
+        """Frame indices (batch_size, horizon + 1) of ``batch_size`` windows drawn with ``generator``."""
+        pick = torch.randint(len(self.starts), (batch_size,), generator=generator).to(self.starts.device)
+        return self.starts[pick, None] + self.offsets[None, :]
+
+
+def _image_tensor(
+    images: np.ndarray | torch.Tensor | None, num_frames: int, device: str
+) -> torch.Tensor | None:
+    """The camera frames on the device (None without cameras), checked to be uint8, one row per frame."""
+    if images is None:
+        return None
+    images_t = torch.as_tensor(np.asarray(images), device=device)
+    if images_t.dtype != torch.uint8 or images_t.ndim != 5 or len(images_t) != num_frames:
         raise SBRError("images must be uint8 (frames, cameras, 3, size, size) with one row per frame.")
+    return images_t
+
+
+def _new_model(windows: _Windows, config: WorldModelConfig, device: str) -> WorldModel:
+    """A freshly initialised model for the windows' widths (from the current torch seed)."""
+    images = windows.images
     model = WorldModel(
-        states_t.shape[1],
-        actions_t.shape[1],
+        windows.states.shape[1],
+        windows.actions.shape[1],
         config.latent_dim,
         config.hidden_dim,
         config.num_layers,
-        image_shape=None if images_t is None else tuple(images_t.shape[1:]),
+        image_shape=None if images is None else tuple(images.shape[1:]),
     ).to(device)
-    if images_t is not None:
-        model.set_image_stats(images_t)
+    if images is not None:
+        model.set_image_stats(images)
+    return model
+
+
+def _fit(
+    model: WorldModel,
+    windows: _Windows,
+    config: WorldModelConfig,
+    mode: EncoderMode,
+    generator: torch.Generator,
+    progress: bool,
+) -> TrainingLog:
+    """Runs the AdamW steps on windows drawn with ``generator``; leaves the model in train mode."""
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    log = TrainingLog(horizon=horizon)
+    log = TrainingLog(horizon=windows.horizon)
     t0 = time.perf_counter()
     bar = tqdm(range(config.steps), desc=f"Training {mode.replace('_', ' ')}", disable=not progress)
     model.train()
     for _ in bar:
-        pick = torch.randint(len(starts), (config.batch_size,), generator=generator).to(device)
-        idx = starts[pick, None] + offsets[None, :]
-        window_images = None if images_t is None else model.normalize_images(images_t[idx])
+        idx = windows.sample(config.batch_size, generator)
+        window_images = None if windows.images is None else model.normalize_images(windows.images[idx])
         loss, parts = model.loss(
-            states_t[idx],
-            actions_t[idx],
+            windows.states[idx],
+            windows.actions[idx],
             config.lam,
             use_dynamics=mode == "world_model",
             images=window_images,
@@ -189,8 +243,7 @@ def train_world_model(
         if len(log.losses) % 50 == 0:
             bar.set_postfix(loss=f"{np.mean(log.losses[-50:]):.4f}")
     log.seconds = time.perf_counter() - t0
-    model.eval()
-    return model, log
+    return log
 
 
 @torch.no_grad()
@@ -233,12 +286,15 @@ def embed(
         The embeddings (N, latent_dim) — the states themselves for mode ``none`` — the model and its log.
     """
     if mode not in ENCODER_MODES:
-        raise SBRError(f"Unknown encoder mode {mode!r}; choose one of {', '.join(ENCODER_MODES)}.")
+        raise ParameterError(
+            "mode", f"Unknown encoder mode {mode!r}; choose one of {', '.join(ENCODER_MODES)}."
+        )
     if mode == "none":
         if images is not None:
-            raise SBRError(
-                "--encoder none searches on the raw states, which cannot hold scratch image features; use "
-                "--encoder world_model or autoencoder, or --image-features r3m18/resnet18/none."
+            raise ParameterError(
+                "mode",
+                "Encoder mode 'none' searches on the raw states, which cannot hold camera frames; use mode "
+                "world_model or autoencoder to train an encoder on them, or pass no images.",
             )
         return np.asarray(states, dtype=np.float32), None, None
     model, log = train_world_model(

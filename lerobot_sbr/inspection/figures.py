@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_sbr.constants import LATENT_MAP_FIGURE, SIMILARITY_FIGURE
+from lerobot_sbr.datasets.retrieval_output import MAIN_SOURCE, method_of, segments_of
 from lerobot_sbr.inspection.latent_map import latent_map
 from lerobot_sbr.inspection.output import (
     EXPERT,
     EXPERT_COLOR,
-    MAIN_SOURCE,
     REACHED,
     REACHED_COLOR,
     REJECTED,
@@ -30,8 +30,6 @@ from lerobot_sbr.inspection.output import (
     criterion_names,
     frame_table,
     latent_name,
-    method_of,
-    segments_of,
     step_color,
 )
 
@@ -70,6 +68,58 @@ def sample_imperfect_episodes(table: FrameTable, report: Mapping, count: int = 6
     return sorted(chosen)[:count]
 
 
+def _similarity_panel(ax, table: FrameTable, report: Mapping, episode: int, main_label: str) -> set[int]:
+    """One episode's panel of :func:`similarity_figure`; returns the retrieval steps it shows."""
+    crit, thr = criterion_names(report)
+    num_steps = table.num_steps
+    used_steps: set[int] = set()
+    idx = table.episode_rows(MAIN_SOURCE, episode)
+    frames = table.frame[idx]
+    crit0 = table.criterion[0, idx]
+    steps = table.step[idx]
+    segs = segments_of(report, episode)
+    for seg in segs:
+        ax.axvspan(int(seg["start"]) - 0.5, int(seg["end"]) + 0.5, color="0.9", lw=0)
+    for f, s in zip(frames, steps, strict=True):
+        if s >= 0:
+            ax.axvspan(f - 0.5, f + 0.5, color=_rgb(step_color(int(s), num_steps), 0.45), lw=0)
+            used_steps.add(int(s))
+    ax.plot(frames, crit0, color="black", lw=1.4, label=main_label)
+    if len(table.criterion) > 1:
+        ax.plot(
+            frames,
+            table.criterion[-1, idx],
+            color="0.45",
+            lw=1.0,
+            ls="--",
+            label=f"{crit} at the last step ({len(table.criterion) - 1})",
+        )
+    ax.axhline(
+        table.threshold, color=_rgb(THRESHOLD_COLOR), lw=1.2, ls=":", label=f"{thr} = {table.threshold:g}"
+    )
+    like = table.expert_like[idx]
+    if like.any():  # a strip along the bottom edge (x in data, y in axes coordinates)
+        ax.plot(
+            frames[like],
+            np.full(like.sum(), 0.03),
+            "s",
+            color=_rgb(EXPERT_COLOR),
+            ms=3,
+            transform=ax.get_xaxis_transform(),
+        )
+    out = ", ".join(str(s["output_episode"]) for s in segs)
+    ax.set_title(
+        f"episode {episode}: {int((steps >= 0).sum())}/{len(idx)} frames retrieved, "
+        f"{len(segs)} segment(s)" + (f" -> output episode(s) {out}" if out else ""),
+        fontsize=9,
+        loc="left",
+    )
+    ax.set_ylabel(crit)
+    ax.set_xlim(frames.min() - 0.5, frames.max() + 0.5)
+    ax.tick_params(labelsize=8)
+    return used_steps
+
+
 def similarity_figure(table: FrameTable, report: Mapping, path: Path, episodes: list[int]) -> Path:
     """F (or the baseline's criterion) over time for ``episodes``, the threshold line, and the retrieved
     frames shaded by retrieval step; expert-like frames (above the threshold at step 0) marked below."""
@@ -86,50 +136,7 @@ def similarity_figure(table: FrameTable, report: Mapping, path: Path, episodes: 
     axes = fig.subplots(rows, 1, squeeze=False)[:, 0]
     used_steps: set[int] = set()
     for ax, episode in zip(axes, episodes, strict=False):
-        idx = table.episode_rows(MAIN_SOURCE, episode)
-        frames = table.frame[idx]
-        crit0 = table.criterion[0, idx]
-        steps = table.step[idx]
-        segs = segments_of(report, episode)
-        for seg in segs:
-            ax.axvspan(int(seg["start"]) - 0.5, int(seg["end"]) + 0.5, color="0.9", lw=0)
-        for f, s in zip(frames, steps, strict=True):
-            if s >= 0:
-                ax.axvspan(f - 0.5, f + 0.5, color=_rgb(step_color(int(s), num_steps), 0.45), lw=0)
-                used_steps.add(int(s))
-        ax.plot(frames, crit0, color="black", lw=1.4, label=main_label)
-        if len(table.criterion) > 1:
-            ax.plot(
-                frames,
-                table.criterion[-1, idx],
-                color="0.45",
-                lw=1.0,
-                ls="--",
-                label=f"{crit} at the last step ({len(table.criterion) - 1})",
-            )
-        ax.axhline(
-            table.threshold, color=_rgb(THRESHOLD_COLOR), lw=1.2, ls=":", label=f"{thr} = {table.threshold:g}"
-        )
-        like = table.expert_like[idx]
-        if like.any():  # a strip along the bottom edge (x in data, y in axes coordinates)
-            ax.plot(
-                frames[like],
-                np.full(like.sum(), 0.03),
-                "s",
-                color=_rgb(EXPERT_COLOR),
-                ms=3,
-                transform=ax.get_xaxis_transform(),
-            )
-        out = ", ".join(str(s["output_episode"]) for s in segs)
-        ax.set_title(
-            f"episode {episode}: {int((steps >= 0).sum())}/{len(idx)} frames retrieved, "
-            f"{len(segs)} segment(s)" + (f" -> output episode(s) {out}" if out else ""),
-            fontsize=9,
-            loc="left",
-        )
-        ax.set_ylabel(crit)
-        ax.set_xlim(frames.min() - 0.5, frames.max() + 0.5)
-        ax.tick_params(labelsize=8)
+        used_steps |= _similarity_panel(ax, table, report, episode, main_label)
     if not episodes:
         axes[0].text(0.5, 0.5, "no imperfect episode", ha="center", va="center", transform=axes[0].transAxes)
     axes[-1].set_xlabel("frame index")

@@ -6,9 +6,7 @@ arrays `retrieve` stored in ``sbr_frames.npz``.
 
 from __future__ import annotations
 
-import json
 import logging
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -17,27 +15,17 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
+from lerobot_sbr.datasets.retrieval_output import (
+    EXPERT_SOURCE,
+    MAIN_SOURCE,
+    RetrievalArrays,
+    RetrievalReport,
+    method_of,
+)
+from lerobot_sbr.episode_ranges import expand_ranges, parse_ranges
 from lerobot_sbr.errors import SBRError
 
 logger = logging.getLogger(__name__)
-
-REQUIRED_ARRAYS = (
-    "latents",
-    "source",
-    "episode_index",
-    "frame_index",
-    "is_expert",
-    "imperfect_rows",
-    "f_values",
-    "step",
-    "weight",
-    "expert_like",
-    "delta",
-)
-REQUIRED_REPORT_KEYS = ("source", "parameters", "segments", "expert_episodes", "imperfect_episodes")
-
-MAIN_SOURCE = 0
-EXPERT_SOURCE = 1
 
 # Frame classes (also Rerun class ids): expert, retrieved at step k (RETRIEVED + k), reached (F > δ at the
 # last step run, not retrieved), rejected (neither), and context (written inside a segment, not retrieved;
@@ -208,11 +196,6 @@ def frame_table(arrays: Mapping[str, np.ndarray], report: Mapping) -> FrameTable
     )
 
 
-def method_of(report: Mapping) -> str:
-    """``sbr`` (the backward search) or ``ilid`` (the discriminator baseline)."""
-    return str(report.get("parameters", {}).get("method") or "sbr")
-
-
 def criterion_threshold(report: Mapping, arrays: Mapping[str, np.ndarray]) -> float:
     """The threshold the criterion is compared with: δ, or the ILID baseline's probability threshold."""
     if method_of(report) == "ilid":
@@ -237,23 +220,6 @@ def latent_name(report: Mapping) -> str:
     )
 
 
-def segments_of(report: Mapping, episode: int) -> list[dict]:
-    """The report's segments of one source episode, by start frame."""
-    return sorted(
-        (s for s in report.get("segments", []) if int(s["source_episode"]) == episode),
-        key=lambda s: int(s["start"]),
-    )
-
-
-def expert_output_episode(report: Mapping, source: int, episode: int) -> int | None:
-    """The output episode holding an expert episode, when the report says."""
-    name = "main" if source == MAIN_SOURCE else "expert"
-    for e in report.get("expert_output_episodes", []):
-        if e.get("source") == name and int(e["source_episode"]) == episode:
-            return int(e["output_episode"])
-    return None
-
-
 @dataclass
 class RetrievalOutput:
     """A retrieval output folder read back.
@@ -265,8 +231,8 @@ class RetrievalOutput:
     """
 
     root: Path
-    report: dict
-    arrays: dict[str, np.ndarray] = field(repr=False)
+    report: RetrievalReport
+    arrays: RetrievalArrays = field(repr=False)
 
     @cached_property
     def table(self) -> FrameTable:
@@ -320,36 +286,13 @@ def load_retrieval_output(root: str | Path) -> RetrievalOutput:
             f"{root} is {what}: it has no {REPORT_NAME}. `lerobot-sbr inspect` shows a retrieval output: run "
             "`lerobot-sbr retrieve` on the dataset and pass the folder it writes (default <root>_sbr)."
         )
-    try:
-        report = json.loads(report_path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SBRError(f"{report_path} cannot be read ({e}); re-run `lerobot-sbr retrieve`.") from e
-    missing = [k for k in REQUIRED_REPORT_KEYS if k not in report]
-    if missing:
-        raise SBRError(
-            f"{report_path} lacks {missing}: it is not a (complete) retrieval report. Re-run "
-            "`lerobot-sbr retrieve`."
-        )
+    report = RetrievalReport.load(root)
     if not arrays_path.exists():
         raise SBRError(
             f"{root} has a {REPORT_NAME} but no {ARRAYS_NAME} (the latents and F values inspect shows); "
             "it was written by an older lerobot-sbr. Re-run `lerobot-sbr retrieve` with --force."
         )
-    try:
-        with np.load(arrays_path) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise SBRError(f"{arrays_path} is damaged ({e}); re-run `lerobot-sbr retrieve` with --force.") from e
-    missing = [k for k in REQUIRED_ARRAYS if k not in arrays]
-    if missing:
-        raise SBRError(
-            f"{arrays_path} lacks {missing}: it was written by an older lerobot-sbr. Re-run "
-            "`lerobot-sbr retrieve` with --force."
-        )
-    n = len(arrays["latents"])
-    for key in ("source", "episode_index", "frame_index", "is_expert"):
-        if len(arrays[key]) != n:
-            raise SBRError(f"{arrays_path} is inconsistent ({key} has {len(arrays[key])} rows, latents {n}).")
+    arrays = RetrievalArrays.load(root)
     return RetrievalOutput(root, report, arrays)
 
 
@@ -421,28 +364,20 @@ def parse_episode_selection(text: str | None, table: FrameTable) -> list[tuple[i
     available = table.episodes()
     if text is None:
         return available
-    chosen: set[tuple[int, int]] = set()
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        source = EXPERT_SOURCE if part[0] in "eE" else MAIN_SOURCE
-        body = part[1:] if source == EXPERT_SOURCE else part
-        try:
-            if "-" in body:
-                lo, hi = (int(x) for x in body.split("-", 1))
-                if hi < lo:
-                    raise ValueError(part)
-                chosen.update((source, e) for e in range(lo, hi + 1))
-            else:
-                chosen.add((source, int(body)))
-        except ValueError as e:
-            raise SBRError(
-                f"Cannot read --episodes {text!r} at {part!r}; write it like '0-5,9' (source episodes; "
-                "'e0-2' for episodes of a separate expert dataset)."
-            ) from e
-    if not chosen:
+    example = "'0-5,9' (source episodes; 'e0-2' for episodes of a separate expert dataset)"
+    by_source: dict[int, list[str]] = {MAIN_SOURCE: [], EXPERT_SOURCE: []}
+    for part in (p.strip() for p in text.split(",")):
+        if part:
+            source = EXPERT_SOURCE if part[0] in "eE" else MAIN_SOURCE
+            by_source[source].append(part[1:] if source == EXPERT_SOURCE else part)
+    if not any(by_source.values()):
         raise SBRError(f"--episodes {text!r} is empty; write it like '0-5,9'.")
+    chosen: set[tuple[int, int]] = set()
+    for source, parts in by_source.items():
+        if parts:
+            present = {e for s, e in available if s == source}
+            ranges = parse_ranges(",".join(parts), "--episodes", example)
+            chosen.update((source, e) for e in expand_ranges(ranges, present))
     unknown = sorted(chosen - set(available))
     if unknown:
         main = [e for s, e in available if s == MAIN_SOURCE]

@@ -32,14 +32,19 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.datasets.camera_frames import camera_keys
+from lerobot_sbr.datasets.retrieval_output import (
+    EXPERT_SOURCE,
+    MAIN_SOURCE,
+    expert_output_episode,
+    segments_of,
+)
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.latent_map import LATENT_MAPS, LatentMap, latent_map
 from lerobot_sbr.inspection.output import (
     CONTEXT,
     CURRENT_COLOR,
     EXPERT,
-    EXPERT_SOURCE,
-    MAIN_SOURCE,
     REACHED,
     REJECTED,
     RETRIEVED,
@@ -49,13 +54,11 @@ from lerobot_sbr.inspection.output import (
     class_color,
     class_label,
     criterion_names,
-    expert_output_episode,
     latent_name,
     load_retrieval_output,
     load_source_datasets,
     parse_episode_selection,
     resolve_output_root,
-    segments_of,
     step_color,
 )
 
@@ -271,11 +274,6 @@ def all_classes(num_steps: int) -> list[int]:
     return [EXPERT, *(RETRIEVED + k for k in range(num_steps)), CONTEXT, REACHED, REJECTED]
 
 
-def camera_keys_of(data) -> list[str]:
-    """The camera features (``observation.images.*``) of a source dataset."""
-    return [k for k in data.dataset.meta.camera_keys if k.startswith("observation.images.")]
-
-
 def camera_name(key: str) -> str:
     """``observation.images.top`` -> ``top``."""
     return key.removeprefix("observation.images.")
@@ -377,6 +375,25 @@ def _episode_markdown(output: RetrievalOutput, view: EpisodeView, classes: np.nd
     return "\n".join(lines)
 
 
+@dataclass
+class _EpisodeTimes:
+    """An episode's frame and time timelines, for ``send_columns`` indexes."""
+
+    view: EpisodeView
+    frames: np.ndarray
+    seconds: np.ndarray
+
+    def at(self, mask: np.ndarray | None = None) -> list:
+        """The time columns of every frame, or of the frames where ``mask`` holds."""
+        import rerun as rr
+
+        keep = slice(None) if mask is None else mask
+        return [
+            rr.TimeColumn(self.view.frame_timeline, sequence=self.frames[keep]),
+            rr.TimeColumn(self.view.time_timeline, duration=self.seconds[keep]),
+        ]
+
+
 class _Logger:
     """Logs one retrieval output to a Rerun recording stream."""
 
@@ -396,7 +413,7 @@ class _Logger:
             ).reshape(-1)
             for s, d in sources.items()
         }
-        self.cameras = camera_keys_of(sources[MAIN_SOURCE])
+        self.cameras = camera_keys(sources[MAIN_SOURCE].dataset)
         self.num_steps = max(self.table.num_steps, len(self.table.criterion))
 
     def log_static(self, views: list[EpisodeView]) -> None:
@@ -488,27 +505,23 @@ class _Logger:
 
     def log_episode(self, view: EpisodeView) -> int:
         """Logs one episode on its own timelines; returns the number of camera images logged."""
+        frames = self.table.frame[view.rows]
+        seconds = self.timestamps[view.source][view.dataset_rows]
+        times = _EpisodeTimes(view, frames, seconds)
+        images = self._log_cameras(view, times)
+        self._log_series(view, times)
+        classes = lane_classes(self.table, view, self.output.report)
+        self._log_lanes(classes, times)
+        self._log_segments(view, frames, seconds)
+        self._log_latent_path(view, classes, times)
+        return images
+
+    def _log_cameras(self, view: EpisodeView, times: _EpisodeTimes) -> int:
         import rerun as rr
 
         from lerobot_sbr.datasets.camera_frames import decode_episode_frames
 
-        rec, table = self.rec, self.table
-        data = self.sources[view.source]
-        n = len(view.rows)
-        frames = table.frame[view.rows]
-        seconds = self.timestamps[view.source][view.dataset_rows]
-        index = [
-            rr.TimeColumn(view.frame_timeline, sequence=frames),
-            rr.TimeColumn(view.time_timeline, duration=seconds),
-        ]
-
-        def at(mask: np.ndarray) -> list:
-            return [
-                rr.TimeColumn(view.frame_timeline, sequence=frames[mask]),
-                rr.TimeColumn(view.time_timeline, duration=seconds[mask]),
-            ]
-
-        images = 0
+        data, n, images = self.sources[view.source], len(view.rows), 0
         for key in self.cameras:
             pixels = decode_episode_frames(data.dataset, key, view.episode, view.dataset_rows)
             if len(pixels) != n:
@@ -517,69 +530,79 @@ class _Logger:
                     "video does not match the data files. Re-download the dataset."
                 )
             blobs = [_jpeg(p, self.jpeg_quality) for p in pixels]
-            rec.send_columns(
+            self.rec.send_columns(
                 f"camera/{camera_name(key)}",
-                indexes=index,
+                indexes=times.at(),
                 columns=rr.EncodedImage.columns(blob=blobs, media_type=[JPEG] * n),
             )
             images += n
-        for entity, _, values in self._robot_blocks(data):
-            rec.send_columns(
-                entity, indexes=index, columns=rr.Scalars.columns(scalars=values[view.dataset_rows])
-            )
+        return images
 
+    def _log_series(self, view: EpisodeView, times: _EpisodeTimes) -> None:
+        """Proprio and actions, F per step and the threshold, the weight and the retrieval step."""
+        import rerun as rr
+
+        rec, table, n = self.rec, self.table, len(view.rows)
+        for entity, _, values in self._robot_blocks(self.sources[view.source]):
+            rec.send_columns(
+                entity, indexes=times.at(), columns=rr.Scalars.columns(scalars=values[view.dataset_rows])
+            )
         if not view.is_expert:
             for k, values in enumerate(table.criterion[:, view.rows]):
                 rec.send_columns(
-                    f"sbr/similarity/step_{k:02d}", indexes=index, columns=rr.Scalars.columns(scalars=values)
+                    f"sbr/similarity/step_{k:02d}",
+                    indexes=times.at(),
+                    columns=rr.Scalars.columns(scalars=values),
                 )
             rec.send_columns(
                 "sbr/similarity/threshold",
-                indexes=index,
+                indexes=times.at(),
                 columns=rr.Scalars.columns(scalars=np.full(n, table.threshold)),
             )
         rec.send_columns(
-            "sbr/weight", indexes=index, columns=rr.Scalars.columns(scalars=table.weight[view.rows])
+            "sbr/weight", indexes=times.at(), columns=rr.Scalars.columns(scalars=table.weight[view.rows])
         )
         steps = table.step[view.rows]
         retrieved = steps >= 0
         if retrieved.any():
             rec.send_columns(
-                "sbr/step", indexes=at(retrieved), columns=rr.Scalars.columns(scalars=steps[retrieved])
+                "sbr/step", indexes=times.at(retrieved), columns=rr.Scalars.columns(scalars=steps[retrieved])
             )
 
-        classes = lane_classes(table, view, self.output.report)
+    def _log_lanes(self, classes: np.ndarray, times: _EpisodeTimes) -> None:
+        import rerun as rr
+
         starts = [a for a, _ in _runs(classes)]
-        lane_at = np.zeros(n, dtype=bool)
+        lane_at = np.zeros(len(classes), dtype=bool)
         lane_at[starts] = True
-        rec.send_columns(
+        self.rec.send_columns(
             "sbr/lanes/frames",
-            indexes=at(lane_at),
+            indexes=times.at(lane_at),
             columns=rr.StateChange.columns(state=[class_label(int(c)) for c in classes[starts]]),
         )
-        self._log_segments(view, frames, seconds)
+
+    def _log_latent_path(self, view: EpisodeView, classes: np.ndarray, times: _EpisodeTimes) -> None:
+        """The episode's path through the latent map, its current point, and its description."""
+        import rerun as rr
 
         coords = self.lmap.coords[view.rows]
-        rec.send_columns(
-            "latent_map/current",
-            indexes=index,
-            columns=rr.Points2D.columns(positions=coords),
+        self.rec.send_columns(
+            "latent_map/current", indexes=times.at(), columns=rr.Points2D.columns(positions=coords)
         )
-        first = np.zeros(n, dtype=bool)
+        first = np.zeros(len(coords), dtype=bool)
         first[0] = True
-        rec.send_columns(
+        self.rec.send_columns(
             "latent_map/episode",
-            indexes=at(first),
+            indexes=times.at(first),
             columns=rr.LineStrips2D.columns(strips=[coords], colors=[(255, 255, 255, 110)]),
         )
-        rec.send_columns(
+        self.rec.send_columns(
             "episode/info",
-            indexes=at(first),
+            indexes=times.at(first),
             columns=rr.TextDocument.columns(
                 text=[_episode_markdown(self.output, view, classes)], media_type=["text/markdown"]
             ),
         )
-        return images
 
     def _log_segments(self, view: EpisodeView, frames: np.ndarray, seconds: np.ndarray) -> None:
         """Each segment as a labelled range: its label from ``start`` to ``end``, a reset after ``end``."""
@@ -615,8 +638,30 @@ def _bundled_viewer() -> str | None:
     return str(candidate) if candidate.exists() else None
 
 
+def _port_error(opts: InspectOptions, error: Exception) -> SBRError:
+    return SBRError(
+        f"Could not serve the viewer on ports {opts.port} (web) / {opts.grpc_port} (gRPC): {error}. "
+        "Choose free ones with --port and --grpc-port."
+    )
+
+
+def _web_url(opts: InspectOptions, uri: str) -> str:
+    return f"http://localhost:{opts.port}/?url={urllib.parse.quote(uri, safe='')}"
+
+
+def _serve_web_viewer(opts: InspectOptions, uri: str) -> None:
+    import rerun as rr
+
+    logger.info("Web viewer: %s (gRPC %s)", _web_url(opts, uri), uri)
+    try:
+        rr.serve_web_viewer(web_port=opts.port, open_browser=False, connect_to=uri)
+    except Exception as e:  # the bindings raise RuntimeError/OSError when a port is taken
+        raise _port_error(opts, e) from e
+
+
 def _open_sink(rec, opts: InspectOptions, blueprint) -> tuple[str, str | None]:
-    """Connects the recording to the chosen sink; returns a line for the summary and the web URL."""
+    """Connects the recording to the chosen sink; returns a line for the summary and, when serving, the
+    gRPC URI the web viewer is to connect to (:func:`_serve_web_viewer` starts it)."""
     import rerun as rr
 
     if opts.save:
@@ -631,19 +676,14 @@ def _open_sink(rec, opts: InspectOptions, blueprint) -> tuple[str, str | None]:
                 default_blueprint=blueprint,
                 server_memory_limit=opts.serve_memory_limit,
             )
-            rr.serve_web_viewer(web_port=opts.port, open_browser=False, connect_to=uri)
         except Exception as e:  # the bindings raise RuntimeError/OSError when a port is taken
-            raise SBRError(
-                f"Could not serve the viewer on ports {opts.port} (web) / {opts.grpc_port} (gRPC): {e}. "
-                "Choose free ones with --port and --grpc-port."
-            ) from e
-        url = f"http://localhost:{opts.port}/?url={urllib.parse.quote(uri, safe='')}"
-        logger.info("Web viewer: %s (gRPC %s)", url, uri)
+            raise _port_error(opts, e) from e
+        url = _web_url(opts, uri)
         return (
             f"Serving the web viewer at {url} (data over gRPC at {uri}); from another machine, tunnel both "
             f"ports (ssh -L {opts.port}:localhost:{opts.port} -L {opts.grpc_port}:localhost:{opts.grpc_port} "
             "HOST). Ctrl-C stops it.",
-            url,
+            uri,
         )
     executable = shutil.which("rerun") or _bundled_viewer()
     try:
@@ -685,13 +725,13 @@ def run_inspect(opts: InspectOptions) -> InspectResult:
     views = episode_views(table, sources, selection)
     interesting = [v for v in views if (table.step[v.rows] >= 0).any()] or views
     blueprint = make_blueprint(
-        [camera_name(k) for k in camera_keys_of(sources[MAIN_SOURCE])],
+        [camera_name(k) for k in camera_keys(sources[MAIN_SOURCE].dataset)],
         interesting[0].timeline if interesting else None,
         lmap.description,
         output.report,
     )
     rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
-    sink, url = _open_sink(rec, opts, blueprint)
+    sink, grpc_uri = _open_sink(rec, opts, blueprint)
     logger_ = _Logger(rec, output, sources, lmap, opts.jpeg_quality)
     name = output.report.get("output", {}).get("repo_id") or output.root.name
     rec.send_recording_name(f"{name} ({criterion_names(output.report)[1]}={output.table.threshold:g})")
@@ -701,8 +741,10 @@ def run_inspect(opts: InspectOptions) -> InspectResult:
         logger.info("Logging %s (%d/%d, %d frames)", view.label, i + 1, len(views), len(view.rows))
         images += logger_.log_episode(view)
     rec.flush()
-    if url is None:
+    if grpc_uri is None:
         rec.disconnect()
+    else:  # only once everything is logged, so the page never shows a half-written recording
+        _serve_web_viewer(opts, grpc_uri)
     return InspectResult(
         output_root=output.root,
         episodes=views,
@@ -710,6 +752,6 @@ def run_inspect(opts: InspectOptions) -> InspectResult:
         images=images,
         sink=sink,
         seconds=time.perf_counter() - t0,
-        url=url,
-        recording=rec if url is not None else None,
+        url=None if grpc_uri is None else _web_url(opts, grpc_uri),
+        recording=None if grpc_uri is None else rec,
     )

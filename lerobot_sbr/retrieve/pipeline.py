@@ -1,68 +1,54 @@
-"""`lerobot-sbr retrieve`: from a LeRobotDataset to a new LeRobotDataset of expert + retrieved episodes."""
+"""`lerobot-sbr retrieve`: from a LeRobotDataset to a new LeRobotDataset of expert + retrieved episodes.
+
+:func:`run_retrieve` runs named steps, each a few calls into :mod:`lerobot_sbr.datasets` and
+:mod:`lerobot_sbr.engine`: :func:`handle_load` (one :class:`Pool` of the source dataset's frames and, with
+``--expert-repo-id``, the expert dataset's), :func:`handle_embed`, :func:`handle_search`,
+:func:`handle_report`, :func:`handle_output_episodes` and :func:`handle_write`.
+"""
 
 from __future__ import annotations
 
-import json
 import logging
-import platform
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_sbr import __version__
-from lerobot_sbr.constants import ARRAYS_NAME, EXPERT_STEP, REPORT_NAME
-from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_arrays
+from lerobot_sbr.constants import EXPERT_STEP, REPORT_NAME
+from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
 from lerobot_sbr.datasets.reading import (
+    SourceData,
     check_same_features,
     load_lerobot_dataset,
     read_source,
     select_expert_episodes,
 )
+from lerobot_sbr.datasets.retrieval_output import (
+    EXPERT_SOURCE,
+    MAIN_SOURCE,
+    RetrievalArrays,
+    RetrievalReport,
+    card_description,
+)
 from lerobot_sbr.datasets.writing import OutputEpisode, atomic_output, write_dataset
-from lerobot_sbr.engine.ilid import IlidConfig, ilid_select
-from lerobot_sbr.engine.search import SearchConfig, SearchResult, backward_search
+from lerobot_sbr.engine.ilid import ilid_select
+from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, segment_frame_labels
 from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
-from lerobot_sbr.engine.world_model_training import WorldModelConfig, embed
+from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
+from lerobot_sbr.retrieve.config import RetrieveOptions
+from lerobot_sbr.versions import package_versions
 
 logger = logging.getLogger(__name__)
 
-
-@dataclass
-class RetrieveOptions:
-    """Everything `lerobot-sbr retrieve` takes (see ``lerobot-sbr retrieve --help``)."""
-
-    repo_id: str
-    root: str | None = None
-    revision: str | None = None
-    expert_episodes: str | None = None
-    expert_task: str | None = None
-    expert_repo_id: str | None = None
-    expert_root: str | None = None
-    expert_success_key: str | None = None
-    deltas: list[float] = field(default_factory=lambda: [0.95])
-    k: int = 10
-    gamma: float = 0.9
-    search: str = "trace"
-    method: str = "sbr"
-    ilid_threshold: float = 0.5
-    encoder: str = "world_model"
-    world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
-    image: ImageFeatureOptions = field(default_factory=ImageFeatureOptions)
-    context_before: int = 0
-    context_after: int = 9
-    device: str = "cpu"
-    output_repo_id: str | None = None
-    output_root: str | None = None
-    force: bool = False
-    dry_run: bool = False
-    push_to_hub: bool = False
-    private: bool = False
-    progress: bool = True
+SOURCE_NAMES = {MAIN_SOURCE: "main", EXPERT_SOURCE: "expert"}  # OutputEpisode.source_name of each source
 
 
 @dataclass
@@ -73,12 +59,82 @@ class RetrieveOutcome:
     segments: list[Segment]
     output_root: Path | None
     output_repo_id: str
-    report: dict
+    report: RetrievalReport
     num_expert_episodes: int
     num_expert_frames: int
     num_imperfect_frames: int
     imperfect_episode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+
+@dataclass
+class Pool:
+    """Every frame of the run as one table: the source dataset's rows, then (with ``--expert-repo-id``)
+    the expert dataset's.
+
+    Attributes:
+        sources: The datasets read, indexed by the ``source`` column (``MAIN_SOURCE``, ``EXPERT_SOURCE``).
+        expert_source: The source of the expert episodes: ``EXPERT_SOURCE`` for a separate expert dataset,
+            else ``MAIN_SOURCE``.
+        expert_episodes: Expert episode indices, in the expert source.
+        imperfect_episodes: Imperfect episode indices, in the main source.
+        source: Source of each row, (N,) int8.
+        episode_index: Episode of each row in its dataset, (N,).
+        frame_index: Frame of each row in its episode, (N,).
+        states: State blocks of each row, camera features included, (N, D) float64.
+        actions: Action of each row, (N, A).
+        images: Scratch camera frames of each row, (N, cameras, 3, s, s) uint8, or None.
+        image_kind: The camera features used (``none`` when no camera is).
+        cameras: Camera keys used.
+        camera_stats: Feature-cache hits and misses and decode/encode seconds, summed over the sources.
+    """
+
+    sources: list[SourceData]
+    expert_source: int
+    expert_episodes: list[int]
+    imperfect_episodes: list[int]
+    source: np.ndarray
+    episode_index: np.ndarray
+    frame_index: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
+    images: np.ndarray | None
+    image_kind: str
+    cameras: list[str]
+    camera_stats: dict
+
+    @property
+    def main(self) -> SourceData:
+        """The source dataset (``--repo-id``)."""
+        return self.sources[MAIN_SOURCE]
+
+    @property
+    def experts(self) -> SourceData:
+        """The dataset the expert episodes come from."""
+        return self.sources[self.expert_source]
+
+    @cached_property
+    def is_expert(self) -> np.ndarray:
+        """Rows of the expert episodes, (N,) bool."""
+        return (self.source == self.expert_source) & np.isin(self.episode_index, self.expert_episodes)
+
+    @cached_property
+    def expert_rows(self) -> np.ndarray:
+        """Indices of the expert rows."""
+        return np.flatnonzero(self.is_expert)
+
+    @cached_property
+    def imperfect_rows(self) -> np.ndarray:
+        """Indices of the rows of the imperfect episodes (all in the main source)."""
+        return np.flatnonzero(
+            (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
+        )
+
+    @property
+    def training_episodes(self) -> np.ndarray:
+        """Episode of each row, numbered apart per source, for the world model's windows."""
+        offset = max(self.main.episodes) + 1
+        return self.episode_index + self.source.astype(np.int64) * offset
 
 
 def _overlaps(a: Path, b: Path) -> bool:
@@ -118,316 +174,399 @@ def resolve_output(opts: RetrieveOptions) -> tuple[str, Path]:
     return repo_id, root
 
 
-def validate_options(opts: RetrieveOptions) -> None:
-    """Checks every parameter before any data is read."""
-    if not opts.deltas:
-        raise SBRError("Give at least one --delta.")
-    if opts.method not in ("sbr", "ilid"):
-        raise SBRError(f"Unknown --method {opts.method!r}; choose sbr or ilid.")
-    if len(opts.deltas) > 1 and not opts.dry_run:
-        raise SBRError(
-            f"Several --delta values ({opts.deltas}) are only allowed with --dry-run; pick one to write."
-        )
-    for delta in opts.deltas:
-        SearchConfig(delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search).validate()
-    opts.world_model.validate()
-    if opts.context_before < 0 or opts.context_after < 0:
-        raise SBRError("--context-before and --context-after must be >= 0.")
-    if opts.expert_root and not opts.expert_repo_id:
-        raise SBRError("--expert-root needs --expert-repo-id (the expert dataset's repo id).")
-    rules = [opts.expert_episodes, opts.expert_task, opts.expert_repo_id, opts.expert_success_key]
-    if sum(r is not None for r in rules) != 1:
-        raise SBRError(
-            "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
-            "--expert-repo-id or --expert-success-key."
-        )
+@contextmanager
+def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
+    start = time.perf_counter()
+    yield
+    timings[name] = time.perf_counter() - start
 
 
 def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     """Runs the whole pipeline: load, embed, search, and (unless a dry run) write the output dataset."""
-    t_start = time.perf_counter()
-    validate_options(opts)
-    output_repo_id, output_root = (None, None)
-    if not opts.dry_run:
-        output_repo_id, output_root = resolve_output(opts)
-        if output_root.exists() and not opts.force:
-            raise SBRError(
-                f"Output folder {output_root} already exists; pass --force to replace it, or choose "
-                "another --output-root."
-            )
+    started = time.perf_counter()
+    opts.validate()
+    target = None if opts.dry_run else handle_target(opts)
     timings: dict[str, float] = {}
+    with _timed(timings, "load"):
+        pool = handle_load(opts)
+    with _timed(timings, "embed"):
+        latents, training = handle_embed(pool, opts)
+    results = handle_search(pool, latents, opts)
+    timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
+    report = handle_report(pool, training, results, opts)
+    outcome = RetrieveOutcome(
+        results=results,
+        segments=[],
+        output_root=None,
+        output_repo_id=opts.output_repo_id or f"{opts.repo_id}_sbr",
+        report=report,
+        num_expert_episodes=len(pool.expert_episodes),
+        num_expert_frames=len(pool.expert_rows),
+        num_imperfect_frames=len(pool.imperfect_rows),
+        imperfect_episode=pool.episode_index[pool.imperfect_rows],
+        imperfect_frame=pool.frame_index[pool.imperfect_rows],
+    )
+    if target is None:
+        report.timings_s = _rounded(timings)
+        return outcome
+    outcome.output_repo_id, outcome.output_root = target
+    result = results[opts.deltas[0]]
+    episodes, outcome.segments = handle_output_episodes(pool, result, opts)
+    _add_output_to_report(report, pool, result, episodes, outcome.segments, target)
+    arrays = _frame_arrays(pool, latents, result, opts.deltas[0])
+    handle_write(target, pool, episodes, report, arrays, opts, timings, started)
+    if opts.push_to_hub:
+        handle_push(target, report, opts)
+    return outcome
 
-    t = time.perf_counter()
-    main_ds = load_lerobot_dataset(opts.repo_id, opts.root, opts.revision)
-    main = read_source(main_ds)
+
+def handle_target(opts: RetrieveOptions) -> tuple[str, Path]:
+    """The output repo id and folder, checked before any work: the folder must be new, or ``--force``."""
+    repo_id, root = resolve_output(opts)
+    if root.exists() and not opts.force:
+        raise SBRError(
+            f"Output folder {root} already exists; pass --force to replace it, or choose "
+            "another --output-root."
+        )
+    return repo_id, root
+
+
+def handle_load(opts: RetrieveOptions) -> Pool:
+    """Reads the source dataset (and the expert dataset), picks the expert and the imperfect episodes and
+    computes the camera features; returns them as one pool of rows."""
+    main = read_source(load_lerobot_dataset(opts.repo_id, opts.root, opts.revision))
+    sources = [main]
     if opts.expert_repo_id:
-        expert_ds = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
-        check_same_features(main_ds, expert_ds)
-        expert = read_source(expert_ds)
-        expert_eps = expert.episodes
-        imperfect_eps = main.episodes
+        experts = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
+        check_same_features(main.dataset, experts)
+        sources.append(read_source(experts))
+        expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
     else:
-        expert = main
-        expert_eps = select_expert_episodes(
+        expert_episodes = select_expert_episodes(
             main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
         )
-        imperfect_eps = [ep for ep in main.episodes if ep not in set(expert_eps)]
-    image_kind, main_cams = camera_arrays(main, opts.image)
-    expert_cams = main_cams if expert is main else camera_arrays(expert, opts.image)[1]
-    main_images = expert_images = None
-    if image_kind == "scratch":
-        main_images = np.stack(list(main_cams.values()), axis=1)
-        expert_images = np.stack(list(expert_cams.values()), axis=1)
-    else:
-        for src, cams in (
-            ((main, main_cams), (expert, expert_cams)) if expert is not main else ((main, main_cams),)
-        ):
-            src.blocks.extend(cams.items())
-    if not imperfect_eps:
+        imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
+    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image)
+    if not imperfect_episodes:
         raise SBRError(
-            f"All {len(expert_eps)} episodes are expert, so there is no imperfect data to retrieve "
+            f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
             "from. Select fewer expert episodes or add imperfect ones."
         )
-    timings["load"] = time.perf_counter() - t
+    pool = Pool(
+        sources=sources,
+        expert_source=len(sources) - 1,
+        expert_episodes=list(expert_episodes),
+        imperfect_episodes=imperfect_episodes,
+        source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)]),
+        episode_index=_rows([s.episode_index for s in sources]),
+        frame_index=_rows([s.frame_index for s in sources]),
+        states=_rows([s.states for s in sources]),
+        actions=_rows([s.actions for s in sources]),
+        images=images,
+        image_kind=kind,
+        cameras=cameras,
+        camera_stats=stats,
+    )
+    logger.debug(
+        "Pool: %d rows from %d dataset(s), %d expert, %d imperfect; cameras %s (%s)",
+        len(pool.source),
+        len(sources),
+        len(pool.expert_rows),
+        len(pool.imperfect_rows),
+        cameras,
+        kind,
+    )
+    return pool
 
-    expert_rows = np.flatnonzero(np.isin(expert.episode_index, expert_eps))
-    imperfect_rows = np.flatnonzero(np.isin(main.episode_index, imperfect_eps))
-    if expert is main:
-        all_states, all_actions, all_episodes = main.states, main.actions, main.episode_index
-        all_images = main_images
-        expert_slice = expert_rows
-        imperfect_slice = imperfect_rows
-    else:
-        offset = max(main.episodes) + 1
-        all_states = np.concatenate([main.states, expert.states])
-        all_actions = np.concatenate([main.actions, expert.actions])
-        all_episodes = np.concatenate([main.episode_index, expert.episode_index + offset])
-        all_images = None if main_images is None else np.concatenate([main_images, expert_images])
-        expert_slice = expert_rows + len(main.episode_index)
-        imperfect_slice = imperfect_rows
 
-    t = time.perf_counter()
-    standardizer = BlockStandardizer.fit(all_states, main.block_dims, [name for name, _ in main.blocks])
-    states = standardizer.transform(all_states)
-    actions = standardize_actions(all_actions)
-    results: dict[float, SearchResult] = {}
+def _rows(arrays: list[np.ndarray]) -> np.ndarray:
+    """The arrays of each source, one after the other (the array itself for one source: no copy)."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+
+def _add_camera_blocks(
+    sources: list[SourceData], options: ImageFeatureOptions
+) -> tuple[str, list[str], dict, np.ndarray | None]:
+    """Computes each source's camera features and adds them to its state blocks; ``scratch`` frames stay
+    beside the states instead, for the world model's conv encoder.
+
+    Returns:
+        The kind, the camera keys, the cache statistics summed over the sources, and the scratch frames
+        of every row, (N, cameras, 3, s, s), or None.
+    """
+    features = [camera_features(source, options) for source in sources]
+    stats: dict = {}
+    for f in features:
+        for key, value in f.stats.items():
+            stats[key] = stats.get(key, 0) + value
+    kind = features[0].kind
+    if kind == "scratch":
+        images = _rows([np.stack(list(f.blocks.values()), axis=1) for f in features])
+        return kind, list(features[0].blocks), stats, images
+    for source, f in zip(sources, features, strict=True):
+        source.blocks.extend(f.blocks.items())
+    return kind, list(features[0].blocks), stats, None
+
+
+def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, TrainingLog | None]:
+    """Standardises the states and actions and embeds every row: world-model latents for SBR (with
+    ``--encoder``), the standardised states themselves for ILID.
+
+    Returns:
+        The embedding of every row, (N, D), and the world model's training log (None without training).
+    """
+    names = [name for name, _ in pool.main.blocks]
+    states = BlockStandardizer.fit(pool.states, pool.main.block_dims, names).transform(pool.states)
+    actions = standardize_actions(pool.actions)
     if opts.method == "ilid":
-        if all_images is not None:
+        if pool.images is not None:
             raise SBRError(
                 "--method ilid classifies state vectors; use --image-features r3m18/resnet18/none."
             )
-        latents, train_log = states, None
-        timings["embed"] = time.perf_counter() - t
-        for delta in opts.deltas:  # δ plays no part in ILID; the threshold is --ilid-threshold
-            config = IlidConfig(
-                k=opts.k, gamma=opts.gamma, threshold=opts.ilid_threshold, seed=opts.world_model.seed
-            )
-            results[delta] = ilid_select(
-                states[expert_slice],
-                states[imperfect_slice],
-                main.episode_index[imperfect_rows],
-                config,
-                opts.progress,
-            )
-    else:
-        latents, _, train_log = embed(
-            states,
-            actions,
-            all_episodes,
-            opts.encoder,
-            opts.world_model,
-            opts.device,
-            opts.progress,
-            all_images,
+        return states, None
+    if opts.encoder == "none" and pool.images is not None:
+        raise SBRError(
+            "--encoder none searches on the raw states, which cannot hold scratch image features; use "
+            "--encoder world_model or autoencoder, or --image-features r3m18/resnet18/none."
         )
-        timings["embed"] = time.perf_counter() - t
-        for delta in opts.deltas:
-            config = SearchConfig(
-                delta=delta, k=opts.k, gamma=opts.gamma, mode=opts.search, device=opts.device
-            )
-            results[delta] = backward_search(
-                latents[expert_slice], latents[imperfect_slice], main.episode_index[imperfect_rows], config
-            )
-    timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
+    latents, _, training = embed(
+        states,
+        actions,
+        pool.training_episodes,
+        opts.encoder,
+        opts.world_model,
+        opts.device,
+        opts.progress,
+        pool.images,
+    )
+    return latents, training
 
-    report = {
-        "lerobot_sbr_version": __version__,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "source": {
+
+def handle_search(pool: Pool, latents: np.ndarray, opts: RetrieveOptions) -> dict[float, SearchResult]:
+    """Runs the backward search for each δ (or the ILID selection, in which δ plays no part: its threshold
+    is ``--ilid-threshold``) from the expert rows through the imperfect ones."""
+    expert = latents[pool.expert_rows]
+    imperfect = latents[pool.imperfect_rows]
+    episodes = pool.episode_index[pool.imperfect_rows]
+    if opts.method == "ilid":
+        result = ilid_select(expert, imperfect, episodes, opts.ilid_config(), opts.progress)
+        return dict.fromkeys(opts.deltas, result)
+    return {
+        delta: backward_search(expert, imperfect, episodes, opts.search_config(delta))
+        for delta in opts.deltas
+    }
+
+
+def handle_report(
+    pool: Pool, training: TrainingLog | None, results: dict[float, SearchResult], opts: RetrieveOptions
+) -> RetrievalReport:
+    """The report of the run so far: sources, expert selection, counts, parameters and search results."""
+    expert_selection = ("expert_episodes", "expert_task", "expert_repo_id", "expert_success_key")
+    return RetrievalReport(
+        lerobot_sbr_version=__version__,
+        created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        source={
             "repo_id": opts.repo_id,
-            "root": str(Path(main_ds.root).resolve()),
+            "root": str(Path(pool.main.dataset.root).resolve()),
             "revision": opts.revision,
-            "num_episodes": len(main.episodes),
-            "num_frames": int(len(main.episode_index)),
+            "num_episodes": len(pool.main.episodes),
+            "num_frames": int(len(pool.main.episode_index)),
         },
-        "expert_source": (
-            {"repo_id": opts.expert_repo_id, "root": str(Path(expert.dataset.root).resolve())}
-            if expert is not main
+        expert_source=(
+            {"repo_id": opts.expert_repo_id, "root": str(Path(pool.experts.dataset.root).resolve())}
+            if pool.expert_source == EXPERT_SOURCE
             else None
         ),
-        "expert_selection": {
-            k: getattr(opts, k)
-            for k in ("expert_episodes", "expert_task", "expert_repo_id", "expert_success_key")
+        expert_selection={key: getattr(opts, key) for key in expert_selection},
+        expert_episodes=[int(e) for e in pool.expert_episodes],
+        imperfect_episodes=[int(e) for e in pool.imperfect_episodes],
+        num_expert_frames=int(len(pool.expert_rows)),
+        num_imperfect_frames=int(len(pool.imperfect_rows)),
+        state_blocks={name: block.shape[1] for name, block in pool.main.blocks},
+        image_features={
+            "kind": pool.image_kind,
+            "cameras": pool.cameras,
+            "scratch_frames": None if pool.images is None else list(pool.images.shape[1:]),
+            "cache": {k: round(v, 3) if isinstance(v, float) else v for k, v in pool.camera_stats.items()},
         },
-        "expert_episodes": [int(e) for e in expert_eps],
-        "imperfect_episodes": [int(e) for e in imperfect_eps],
-        "num_expert_frames": int(len(expert_rows)),
-        "num_imperfect_frames": int(len(imperfect_rows)),
-        "state_blocks": dict(zip(standardizer.block_names, standardizer.block_dims, strict=True)),
-        "image_features": {
-            "kind": image_kind,
-            "cameras": list(main_cams),
-            "scratch_frames": None if main_images is None else list(main_images.shape[1:]),
-            "cache": {k: round(v, 3) if isinstance(v, float) else v for k, v in opts.image.stats.items()},
-        },
-        "parameters": {
-            "delta": opts.deltas[0] if len(opts.deltas) == 1 else opts.deltas,
-            "k": opts.k,
-            "gamma": opts.gamma,
-            "search": opts.search,
-            "method": opts.method,
-            "encoder": opts.encoder if opts.method == "sbr" else None,
-            "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
-            "world_model": asdict(opts.world_model),
-            "context_before": opts.context_before,
-            "context_after": opts.context_after,
-            "device": opts.device,
-        },
-        "world_model_training": train_log.to_dict() if train_log else None,
-        "search": {str(d): _search_summary(r) for d, r in results.items()},
-        "versions": _versions(),
-    }
-    if opts.dry_run:
-        report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
-        return RetrieveOutcome(
-            results,
-            [],
-            None,
-            opts.output_repo_id or f"{opts.repo_id}_sbr",
-            report,
-            len(expert_eps),
-            len(expert_rows),
-            len(imperfect_rows),
-            main.episode_index[imperfect_rows],
-            main.frame_index[imperfect_rows],
-        )
+        parameters=_parameters(opts),
+        world_model_training=training.to_dict() if training else None,
+        search={str(delta): _search_summary(result) for delta, result in results.items()},
+        versions=_versions(),
+    )
 
-    result = results[opts.deltas[0]]
-    if result.num_retrieved == 0 and opts.method == "ilid":
+
+def _parameters(opts: RetrieveOptions) -> dict:
+    """The report's ``parameters``: every option that shapes the result."""
+    return {
+        "delta": opts.deltas[0] if len(opts.deltas) == 1 else opts.deltas,
+        "k": opts.k,
+        "gamma": opts.gamma,
+        "search": opts.search,
+        "method": opts.method,
+        "encoder": opts.encoder if opts.method == "sbr" else None,
+        "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
+        "world_model": config_dict(opts.world_model),
+        "context_before": opts.context_before,
+        "context_after": opts.context_after,
+        "device": opts.device,
+    }
+
+
+def _check_retrieved(result: SearchResult, opts: RetrieveOptions) -> None:
+    """Raises :class:`SBRError` with what to change when the search retrieved nothing to write."""
+    if result.num_retrieved > 0:
+        return
+    if opts.method == "ilid":
         raise SBRError(
             f"--method ilid selects nothing: {int(result.expert_like.sum())} imperfect frame(s) score above "
             f"--ilid-threshold {opts.ilid_threshold} (highest score {result.d_max:.3g}). Lower the threshold."
         )
-    if result.num_retrieved == 0:
-        raise SBRError(
-            f"δ={opts.deltas[0]} retrieves nothing: {int(result.expert_like.sum())} imperfect frame(s) are "
-            f"within the radius {result.radius:.4g} of the expert states, and none of them has a predecessor "
-            "that is not itself that close. Lower --delta, or compare values first with "
-            "`lerobot-sbr retrieve ... --dry-run --delta 0.9 0.95 0.98`; if every imperfect episode starts "
-            "expert-like, there is nothing before them to retrieve."
-        )
-    imperfect_episode = main.episode_index[imperfect_rows]
-    imperfect_frame = main.frame_index[imperfect_rows]
-    segments = group_segments(
-        result.step,
-        main.episode_lengths,
-        imperfect_episode,
-        imperfect_frame,
-        opts.context_before,
-        opts.context_after,
+    raise SBRError(
+        f"δ={opts.deltas[0]} retrieves nothing: {int(result.expert_like.sum())} imperfect frame(s) are "
+        f"within the radius {result.radius:.4g} of the expert states, and none of them has a predecessor "
+        "that is not itself that close. Lower --delta, or compare values first with "
+        "`lerobot-sbr retrieve ... --dry-run --delta 0.9 0.95 0.98`; if every imperfect episode starts "
+        "expert-like, there is nothing before them to retrieve."
     )
-    out_episodes = [
-        OutputEpisode(
-            expert,
-            "main" if expert is main else "expert",
-            ep,
-            0,
-            expert.episode_lengths[ep] - 1,
-            np.full(expert.episode_lengths[ep], EXPERT_STEP, np.int64),
-            np.ones(expert.episode_lengths[ep], np.float32),
-            "expert",
-        )
-        for ep in expert_eps
-    ]
-    retrieved_rows = np.flatnonzero(result.retrieved)
+
+
+def handle_output_episodes(
+    pool: Pool, result: SearchResult, opts: RetrieveOptions
+) -> tuple[list[OutputEpisode], list[Segment]]:
+    """The episodes to write: every expert episode whole (weight 1), then each retrieved segment with its
+    context padding (weights γ^step, 0 for context).
+
+    Returns:
+        The output episodes in order and the retrieved segments (one output episode each, after the experts).
+    """
+    _check_retrieved(result, opts)
+    experts, name = pool.experts, SOURCE_NAMES[pool.expert_source]
+    episodes = []
+    for ep in pool.expert_episodes:
+        n = experts.episode_lengths[ep]
+        steps, weights = np.full(n, EXPERT_STEP, np.int64), np.ones(n, np.float32)
+        episodes.append(OutputEpisode(experts, name, ep, 0, n - 1, steps, weights, kind="expert"))
+    rows = pool.imperfect_rows
+    episode, frame = pool.episode_index[rows], pool.frame_index[rows]
+    segments = group_segments(
+        result.step, pool.main.episode_lengths, episode, frame, opts.context_before, opts.context_after
+    )
     step_by_frame: dict[int, dict[int, int]] = {}
-    for row in retrieved_rows:
-        step_by_frame.setdefault(int(imperfect_episode[row]), {})[int(imperfect_frame[row])] = int(
-            result.step[row]
-        )
+    for row in np.flatnonzero(result.retrieved):
+        step_by_frame.setdefault(int(episode[row]), {})[int(frame[row])] = int(result.step[row])
     for seg in segments:
         _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
-        out_episodes.append(
-            OutputEpisode(main, "main", seg.source_episode, seg.start, seg.end, steps, weights, "retrieved")
+        episodes.append(
+            OutputEpisode(
+                pool.main,
+                SOURCE_NAMES[MAIN_SOURCE],
+                seg.source_episode,
+                seg.start,
+                seg.end,
+                steps,
+                weights,
+                kind="retrieved",
+            )
         )
+    return episodes, segments
 
-    report["segments"] = [
-        {"output_episode": len(expert_eps) + i, **seg.to_dict()} for i, seg in enumerate(segments)
-    ]
-    report["expert_output_episodes"] = [
+
+def _add_output_to_report(
+    report: RetrievalReport,
+    pool: Pool,
+    result: SearchResult,
+    episodes: list[OutputEpisode],
+    segments: list[Segment],
+    target: tuple[str, Path],
+) -> None:
+    """Adds what the output holds to ``report``: segments, expert episodes, per-episode counts, totals."""
+    num_experts = len(pool.expert_episodes)
+    report.segments = [{"output_episode": num_experts + i, **seg.to_dict()} for i, seg in enumerate(segments)]
+    report.expert_output_episodes = [
         {
             "output_episode": i,
             "source": e.source_name,
             "source_episode": int(e.source_episode),
             "length": e.length,
         }
-        for i, e in enumerate(out_episodes[: len(expert_eps)])
+        for i, e in enumerate(episodes[:num_experts])
     ]
-    report["per_source_episode"] = _per_episode_counts(result, imperfect_episode, segments)
-    report["output"] = {
-        "repo_id": output_repo_id,
-        "root": str(output_root),
-        "num_episodes": len(out_episodes),
-        "num_frames": int(sum(e.length for e in out_episodes)),
+    report.per_source_episode = _per_episode_counts(result, pool.episode_index[pool.imperfect_rows], segments)
+    report.output = {
+        "repo_id": target[0],
+        "root": str(target[1]),
+        "num_episodes": len(episodes),
+        "num_frames": int(sum(e.length for e in episodes)),
     }
 
-    t = time.perf_counter()
-    with atomic_output(output_root, opts.force) as stage:
-        dataset_out = write_dataset(
-            output_repo_id, stage, out_episodes, expert if expert is not main else main, opts.progress
-        )
-        timings["write"] = time.perf_counter() - t
-        timings["total"] = time.perf_counter() - t_start
-        report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
-        (stage / REPORT_NAME).write_text(json.dumps(report, indent=2))
-        # Everything `lerobot-sbr inspect` shows, so it recomputes nothing and loads no model. Rows are the
-        # source dataset's frames, then (with --expert-repo-id) the expert dataset's.
-        arrays = dict(
-            latents=latents.astype(np.float32),
-            source=np.concatenate(
-                [np.zeros(len(main.episode_index), np.int8)]
-                + ([] if expert is main else [np.ones(len(expert.episode_index), np.int8)])
-            ),
-            episode_index=np.concatenate(
-                [main.episode_index] + ([] if expert is main else [expert.episode_index])
-            ),
-            frame_index=np.concatenate([main.frame_index] + ([] if expert is main else [expert.frame_index])),
-            is_expert=np.isin(np.arange(len(latents)), expert_slice),
-            imperfect_rows=imperfect_slice,
-            f_values=result.f_values,
-            step=result.step,
-            weight=result.weight,
-            expert_like=result.expert_like,
-            radius=np.float64(result.radius),
-            delta=np.float64(opts.deltas[0]),
-        )
-        np.savez_compressed(stage / ARRAYS_NAME, **arrays)
-        write_report_figures(stage, report, arrays)
-        _write_card(stage, dataset_out, report)
-    if opts.push_to_hub:
-        _push(output_repo_id, output_root, report)
-    return RetrieveOutcome(
-        results,
-        segments,
-        output_root,
-        output_repo_id,
-        report,
-        len(expert_eps),
-        len(expert_rows),
-        len(imperfect_rows),
-        imperfect_episode,
-        imperfect_frame,
+
+def _frame_arrays(pool: Pool, latents: np.ndarray, result: SearchResult, delta: float) -> RetrievalArrays:
+    """Everything `lerobot-sbr inspect` shows, so it recomputes nothing and loads no model."""
+    return RetrievalArrays(
+        latents=latents.astype(np.float32),
+        source=pool.source,
+        episode_index=pool.episode_index,
+        frame_index=pool.frame_index,
+        is_expert=pool.is_expert,
+        imperfect_rows=pool.imperfect_rows,
+        f_values=result.f_values,
+        step=result.step,
+        weight=result.weight,
+        expert_like=result.expert_like,
+        radius=np.float64(result.radius),
+        delta=np.float64(delta),
     )
+
+
+def handle_write(
+    target: tuple[str, Path],
+    pool: Pool,
+    episodes: list[OutputEpisode],
+    report: RetrievalReport,
+    arrays: RetrievalArrays,
+    opts: RetrieveOptions,
+    timings: dict[str, float],
+    started: float,
+) -> None:
+    """Writes the dataset, the report, the frame arrays, the figures and the card into a staging folder,
+    then moves it to the output folder (nothing is left behind on an error).
+
+    Args:
+        target: The output repo id and folder.
+        pool: The rows; the expert source's dataset is the template of the output's features.
+        episodes: The output episodes, in order.
+        report: The report; gets the timings before it is saved.
+        arrays: The per-frame arrays.
+        opts: The run's options (``force``, ``progress``).
+        timings: Seconds per step so far; gets ``write`` and ``total``.
+        started: When the run started (``time.perf_counter``).
+    """
+    repo_id, root = target
+    written = time.perf_counter()
+    with atomic_output(root, opts.force) as stage:
+        dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress)
+        timings["write"] = time.perf_counter() - written
+        timings["total"] = time.perf_counter() - started
+        report.timings_s = _rounded(timings)
+        report.save(stage)
+        arrays.save(stage)
+        write_report_figures(stage, report, arrays)
+        _write_card(stage, dataset, report)
+    logger.debug("Wrote %d episodes of %s to %s", len(episodes), repo_id, root)
+
+
+def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: RetrieveOptions) -> None:
+    """Uploads the written dataset to the hub with its card."""
+    from lerobot.datasets import LeRobotDataset
+
+    repo_id, root = target
+    dataset = LeRobotDataset(repo_id, root=root)
+    dataset.push_to_hub(tags=["lerobot-sbr", "sbr"], dataset_description=card_description(report))
+
+
+def _rounded(timings: dict[str, float]) -> dict[str, float]:
+    return {k: round(v, 3) for k, v in timings.items()}
 
 
 def _search_summary(result: SearchResult) -> dict:
@@ -458,59 +597,31 @@ def _per_episode_counts(result: SearchResult, episode: np.ndarray, segments: lis
 
 
 def _versions() -> dict:
-    import lerobot
+    """The report's ``versions``, from the package metadata; torch's comes from torch itself, as its
+    metadata lacks the local build tag (``2.11.0`` for ``2.11.0+cu130``)."""
     import torch
 
+    found = package_versions(("lerobot_policy_sbr", "lerobot", "torch", "numpy"))
     return {
-        "lerobot_sbr": __version__,
-        "lerobot": getattr(lerobot, "__version__", "unknown"),
+        "lerobot_sbr": found["lerobot_policy_sbr"],
+        "lerobot": found["lerobot"],
         "torch": torch.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
+        "numpy": found["numpy"],
+        "python": found["python"],
     }
 
 
-def card_description(report: dict) -> str:
-    """Markdown text that says how the dataset was made."""
-    p = report["parameters"]
-    s = report["search"][str(p["delta"])]
-    n_exp, n_imp = len(report["expert_episodes"]), len(report["imperfect_episodes"])
-    out_repo = report.get("output", {}).get("repo_id")
-    return (
-        "This dataset was made by lerobot-sbr's state-based behavior retrieval (SBR) from "
-        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole, plus "
-        f"{len(report.get('segments', []))} segments retrieved from {n_imp} imperfect "
-        "episodes by a backward search through a learned world-model latent space.\n\n"
-        f"- Encoder: `{p['encoder']}`; search `{p['search']}` with δ={p['delta']}, K={p['k']}, "
-        f"γ={p['gamma']} (latent radius {s['radius']:.4g}); retrieved frames per step: "
-        f"{s['retrieved_per_step']}.\n"
-        f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
-        "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
-        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`.\n"
-        f"- Full parameters, counts and segments: `{REPORT_NAME}`.\n\n"
-        f"Train on it with `lerobot-train --dataset.repo_id={out_repo} --policy.type=baku_sbr` "
-        "(the `baku_sbr` policy reads `sbr.weight`)."
-    )
-
-
-def _write_card(root: Path, dataset, report: dict) -> None:
+def _write_card(root: Path, dataset, report: RetrievalReport) -> None:
     from lerobot.datasets import create_lerobot_dataset_card
 
     card = create_lerobot_dataset_card(
         tags=["lerobot-sbr", "sbr", "behavior-retrieval"],
         dataset_info=dataset.meta.info,
         license="apache-2.0",
-        repo_id=report["output"]["repo_id"],
+        repo_id=report.output["repo_id"],
         dataset_description=card_description(report),
     )
     card.save(root / "README.md")
-
-
-def _push(repo_id: str, root: Path, report: dict) -> None:
-    from lerobot.datasets import LeRobotDataset
-
-    dataset = LeRobotDataset(repo_id, root=root)
-    dataset.push_to_hub(tags=["lerobot-sbr", "sbr"], dataset_description=card_description(report))
 
 
 def summary_lines(outcome: RetrieveOutcome) -> list[str]:

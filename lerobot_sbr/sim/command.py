@@ -1,13 +1,24 @@
-"""The `lerobot-sbr make-dataset` command: toy-reach or MetaWorld mixed-quality datasets."""
+"""The `lerobot-sbr make-dataset` subcommand: its arguments and its handlers (toy-reach or MetaWorld).
+
+The generators (:mod:`lerobot_sbr.sim.toy_reach`, :mod:`lerobot_sbr.sim.metaworld_data`) are imported when
+the command runs, so building the parser imports neither MetaWorld nor MuJoCo.
+"""
 
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from lerobot_sbr.errors import SBRError
 
+if TYPE_CHECKING:
+    from lerobot_sbr.sim.metaworld_data import MetaWorldDataConfig
 
-def add_make_dataset_parser(sub) -> None:
+METAWORLD_FLAGS = ("task", "cameras", "mix", "episode_length")
+
+
+def add_make_dataset_parser(sub) -> argparse.ArgumentParser:
+    """Adds ``make-dataset`` to the `lerobot-sbr` subparsers ``sub``; returns its parser."""
     p = sub.add_parser("make-dataset", help="Generate a mixed-quality LeRobotDataset (the embedded default).")
     p.add_argument(
         "kind",
@@ -38,26 +49,95 @@ def add_make_dataset_parser(sub) -> None:
         "noisy_1.0 wrong_goal failed_grasp random recovery (noisy_<σ> takes any σ > 0).",
     )
     mw.add_argument("--episode-length", type=int, help="Most frames per episode at 80 fps (default 200).")
+    return p
 
 
 def make_dataset_command(args: argparse.Namespace) -> int:
+    """`lerobot-sbr make-dataset toy-reach|metaworld`."""
     if args.kind == "metaworld":
-        from lerobot_sbr.sim.metaworld_data import run_make_dataset
+        return make_metaworld(args)
+    return make_toy_reach(args)
 
-        return run_make_dataset(args)
-    given = [f for f in ("task", "cameras", "mix", "episode_length") if getattr(args, f) is not None]
+
+def _given(args: argparse.Namespace, name: str, default):
+    """``args.<name>``, or ``default`` when the flag was left at None (or ``args`` lacks it)."""
+    value = getattr(args, name, None)
+    return default if value is None else value
+
+
+def make_toy_reach(args: argparse.Namespace) -> int:
+    """`lerobot-sbr make-dataset toy-reach`: writes the dataset and prints where.
+
+    Raises:
+        SBRError: A metaworld-only flag was given.
+    """
+    given = [f for f in METAWORLD_FLAGS if getattr(args, f, None) is not None]
     if given:
         flags = ", ".join("--" + f.replace("_", "-") for f in given)
         raise SBRError(f"{flags}: metaworld flags; toy-reach does not take them.")
-    from lerobot_sbr.sim.toy_reach import ToyReachConfig, write_toy_reach_dataset
+    from lerobot_sbr.sim.toy_reach import DEFAULT_REPO_ID, ToyReachConfig, write_toy_reach_dataset
 
-    repo_id = args.repo_id or "lerobot_sbr/toy_reach"
+    defaults = ToyReachConfig()
+    repo_id = args.repo_id or DEFAULT_REPO_ID
     config = ToyReachConfig(
-        n_expert=10 if args.n_expert is None else args.n_expert,
-        n_imperfect=40 if args.n_imperfect is None else args.n_imperfect,
+        n_expert=_given(args, "n_expert", defaults.n_expert),
+        n_imperfect=_given(args, "n_imperfect", defaults.n_imperfect),
         image_size=args.image_size or 0,
         seed=args.seed,
     )
     root = write_toy_reach_dataset(args.out, config, repo_id=repo_id, force=args.force)
     print(f"Wrote {repo_id} to {root}: {config.n_expert} expert + {config.n_imperfect} imperfect episodes.")
+    return 0
+
+
+def metaworld_config_from_args(args: argparse.Namespace) -> MetaWorldDataConfig:
+    """The generator config of `lerobot-sbr make-dataset metaworld`; flags left at None take the defaults.
+
+    Reads ``task``, ``n_expert``, ``n_imperfect``, ``image_size``, ``cameras`` (names, each may be
+    comma-separated), ``seed``, ``mix`` and ``episode_length`` (all optional on ``args``).
+    """
+    from lerobot_sbr.sim.metaworld_data import MetaWorldDataConfig, parse_mix
+
+    defaults = MetaWorldDataConfig()
+    cameras = getattr(args, "cameras", None)
+    if cameras is not None:
+        cameras = tuple(c.strip() for v in cameras for c in str(v).split(",") if c.strip())
+    mix = getattr(args, "mix", None)
+    return MetaWorldDataConfig(
+        task=_given(args, "task", defaults.task),
+        n_expert=_given(args, "n_expert", defaults.n_expert),
+        n_imperfect=_given(args, "n_imperfect", defaults.n_imperfect),
+        episode_length=_given(args, "episode_length", defaults.episode_length),
+        image_size=_given(args, "image_size", defaults.image_size),
+        cameras=defaults.cameras if cameras is None else cameras,
+        seed=_given(args, "seed", defaults.seed),
+        mix=defaults.mix if mix is None else parse_mix(mix),
+    )
+
+
+def make_metaworld(args: argparse.Namespace) -> int:
+    """`lerobot-sbr make-dataset metaworld`: writes the dataset, prints where and the success rates.
+
+    Uses ``args.out``, ``args.repo_id`` (None: ``lerobot_sbr/metaworld_<task>``), ``args.force`` and the
+    flags of :func:`metaworld_config_from_args`.
+    """
+    import datasets
+
+    from lerobot_sbr.sim.metaworld_data import LABELS_FILE, default_repo_id, write_metaworld_dataset
+
+    datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise
+    config = metaworld_config_from_args(args)
+    repo_id = getattr(args, "repo_id", None) or default_repo_id(config.task)
+    report = write_metaworld_dataset(args.out, config, repo_id=repo_id, force=bool(getattr(args, "force", 0)))
+    n = config.n_expert + config.n_imperfect
+    cams = "no cameras"
+    if config.image_size:
+        cams = f"cameras {', '.join(config.camera_names)} at {config.image_size}px"
+    print(
+        f"Wrote {repo_id} to {report.root}: {config.n_expert} expert + {config.n_imperfect} imperfect "
+        f"episodes of {config.task} ({cams}) in {report.seconds:.0f} s ({report.seconds / n:.2f} s/episode)."
+    )
+    for kind, rate in report.labels["success_rate"].items():
+        print(f"  {kind:<14} success {rate['successes']}/{rate['episodes']} ({100 * rate['rate']:.0f}%)")
+    print(f"Labels: {report.root / LABELS_FILE}")
     return 0

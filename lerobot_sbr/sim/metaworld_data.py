@@ -31,16 +31,17 @@ the config: the same seed gives the same episodes (and camera frames do not chan
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.datasets.episode_writer import EpisodeArrays, write_episodes
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.sim.metaworld_sim import (
     ACTION_NAMES,
@@ -264,6 +265,104 @@ def _other_goal(sim: MetaWorldTask, init_seed: int, rng: np.random.Generator, mi
     return best
 
 
+@dataclass
+class KindPlan:
+    """What an episode's kind changes, drawn before the rollout.
+
+    Attributes:
+        kind: Episode kind.
+        sigma: Action-noise σ of a ``noisy_<σ>`` kind.
+        steered_goal: Goal the expert is steered to (``wrong_goal``).
+        handover: Frame at which the expert takes over from random motion (``recovery``).
+        release_delay: Grasping frames before the gripper opens for good (``failed_grasp``).
+        params: What the labels record of the above (``sigma``, ``steered_goal``, ``handover_frame``; the
+            rollout adds ``release_frame``).
+    """
+
+    kind: str
+    sigma: float | None = None
+    steered_goal: np.ndarray | None = None
+    handover: int | None = None
+    release_delay: int | None = None
+    params: dict = field(default_factory=dict)
+
+
+def plan_kind(
+    sim: MetaWorldTask, kind: str, init_seed: int, rng: np.random.Generator, config: MetaWorldDataConfig
+) -> KindPlan:
+    """Draws the parameters of ``kind`` from ``rng``: the steered goal, the hand-over or the release delay."""
+    check_kind(kind)
+    plan = KindPlan(kind, sigma=noise_sigma(kind))
+    if kind == "wrong_goal":
+        plan.steered_goal = _other_goal(sim, init_seed, rng, config.min_goal_shift)
+        plan.params["steered_goal"] = [round(float(v), 6) for v in plan.steered_goal]
+    if kind == "recovery":
+        plan.handover = int(rng.integers(config.recovery_handover[0], config.recovery_handover[1] + 1))
+        plan.params["handover_frame"] = plan.handover
+    if kind == "failed_grasp":
+        plan.release_delay = int(rng.integers(config.release_delay[0], config.release_delay[1] + 1))
+    if plan.sigma is not None:
+        plan.params["sigma"] = plan.sigma
+    return plan
+
+
+class KindController:
+    """The actions of one episode of a planned kind: random motion, the expert, or the expert spoiled.
+
+    Args:
+        sim: The task (its scripted expert).
+        plan: The kind and its parameters.
+        rng: The kind's generator (random motion and noise); the initial random direction and gripper
+            command are drawn from it here.
+    """
+
+    def __init__(self, sim: MetaWorldTask, plan: KindPlan, rng: np.random.Generator) -> None:
+        self.sim = sim
+        self.plan = plan
+        self.rng = rng
+        self.direction = rng.uniform(-1, 1, size=3)
+        self.grip = float(rng.choice([-1.0, 1.0]))
+        self.grasp_frames = 0
+        self.released_at: int | None = None
+
+    def action(self, t: int, obs: np.ndarray) -> np.ndarray:
+        """The action of frame ``t`` at observation ``obs``, clipped to [-1, 1]."""
+        plan = self.plan
+        if plan.kind == "random" or (plan.kind == "recovery" and t < plan.handover):
+            action = self._random_action()
+        else:
+            action = self._expert_action(t, obs)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _random_action(self) -> np.ndarray:
+        """Smooth random motion: keeps a direction and gripper command, changing each now and then."""
+        if self.rng.random() < RANDOM_DIRECTION_CHANGE:
+            self.direction = self.rng.uniform(-1, 1, size=3)
+        if self.rng.random() < RANDOM_GRIP_CHANGE:
+            self.grip = -self.grip
+        return np.array([*self.direction, self.grip], dtype=np.float32)
+
+    def _expert_action(self, t: int, obs: np.ndarray) -> np.ndarray:
+        """The expert's action, steered to the planned goal, with noise, or with an early release."""
+        plan = self.plan
+        expert_obs = obs
+        if plan.steered_goal is not None:
+            expert_obs = obs.copy()
+            expert_obs[-3:] = plan.steered_goal
+        action = self.sim.expert_action(expert_obs)
+        if plan.sigma is not None:
+            action = action + self.rng.normal(0.0, plan.sigma, size=4).astype(np.float32)
+        if plan.release_delay is not None:
+            if self.released_at is None:
+                self.grasp_frames = self.grasp_frames + 1 if action[3] > GRASP_EFFORT else 0
+                if self.grasp_frames > plan.release_delay:
+                    self.released_at = t
+                    plan.params["release_frame"] = t
+            if self.released_at is not None:
+                action[3] = -1.0
+        return action
+
+
 def generate_episode(
     sim: MetaWorldTask, kind: str, init_seed: int, rng: np.random.Generator, config: MetaWorldDataConfig
 ) -> Episode:
@@ -276,61 +375,19 @@ def generate_episode(
         rng: Generator of the kind's randomness (noise, random motion, hand-over and release frames).
         config: Episode length, post-success frames and kind parameters.
     """
-    check_kind(kind)
-    sigma = noise_sigma(kind)
-    params: dict = {}
-    goal_override = None
-    if kind == "wrong_goal":
-        goal_override = _other_goal(sim, init_seed, rng, config.min_goal_shift)
-        params["steered_goal"] = [round(float(v), 6) for v in goal_override]
-    handover = None
-    if kind == "recovery":
-        handover = int(rng.integers(config.recovery_handover[0], config.recovery_handover[1] + 1))
-        params["handover_frame"] = handover
-    release_delay = None
-    if kind == "failed_grasp":
-        release_delay = int(rng.integers(config.release_delay[0], config.release_delay[1] + 1))
-    if sigma is not None:
-        params["sigma"] = sigma
-    direction = rng.uniform(-1, 1, size=3)
-    grip = float(rng.choice([-1.0, 1.0]))
-
+    plan = plan_kind(sim, kind, init_seed, rng, config)
+    controller = KindController(sim, plan, rng)
     obs = sim.reset(init_seed)
     frames: dict[str, list] = {"state": [], "env": [], "action": [], "success": []}
     images: dict[str, list[np.ndarray]] = {}
-    grasp_frames, released_at, first_success = 0, None, None
+    first_success = None
     for t in range(config.episode_length):
         state, env_state = split_obs(obs)
         frames["state"].append(state)
         frames["env"].append(env_state)
         for camera, image in sim.images().items():
             images.setdefault(camera, []).append(image)
-
-        random_phase = kind == "random" or (kind == "recovery" and t < handover)
-        if random_phase:
-            if rng.random() < RANDOM_DIRECTION_CHANGE:
-                direction = rng.uniform(-1, 1, size=3)
-            if rng.random() < RANDOM_GRIP_CHANGE:
-                grip = -grip
-            action = np.array([*direction, grip], dtype=np.float32)
-        else:
-            expert_obs = obs
-            if goal_override is not None:
-                expert_obs = obs.copy()
-                expert_obs[-3:] = goal_override
-            action = sim.expert_action(expert_obs)
-            if sigma is not None:
-                action = action + rng.normal(0.0, sigma, size=4).astype(np.float32)
-            if release_delay is not None:
-                if released_at is None:
-                    grasp_frames = grasp_frames + 1 if action[3] > GRASP_EFFORT else 0
-                    if grasp_frames > release_delay:
-                        released_at = t
-                        params["release_frame"] = t
-                if released_at is not None:
-                    action[3] = -1.0
-        action = np.clip(action, -1.0, 1.0).astype(np.float32)
-
+        action = controller.action(t, obs)
         obs, _, success, _ = sim.step(action)
         frames["action"].append(action)
         frames["success"].append(success)
@@ -346,7 +403,7 @@ def generate_episode(
         action=np.asarray(frames["action"], dtype=np.float32),
         success=np.asarray(frames["success"], dtype=bool),
         images={camera: np.stack(v) for camera, v in images.items()},
-        params=params,
+        params=plan.params,
     )
 
 
@@ -387,6 +444,72 @@ def success_rates(kinds: list[str], successes: list[bool]) -> dict[str, dict]:
     }
 
 
+def episode_arrays(episode: Episode) -> dict[str, np.ndarray]:
+    """An episode by feature name (:func:`metaworld_features`; one video per recorded camera)."""
+    arrays = {
+        "observation.state": episode.state,
+        "observation.environment_state": episode.env_state,
+        "action": episode.action,
+        "next.success": episode.success,
+    }
+    for camera, frames in episode.images.items():
+        arrays[f"observation.images.{camera}"] = frames
+    return arrays
+
+
+def episode_record(index: int, episode: Episode) -> dict:
+    """The labels entry of an episode: kind, success, first success, length, initial seed, kind params."""
+    return {
+        "episode_index": index,
+        "kind": episode.kind,
+        "success": episode.succeeded,
+        "first_success_frame": episode.first_success_frame,
+        "length": episode.length,
+        "init_seed": episode.init_seed,
+        **episode.params,
+    }
+
+
+def _generated_episodes(
+    sim: MetaWorldTask,
+    config: MetaWorldDataConfig,
+    description: str,
+    records: list[dict],
+    sim_seconds: list[float],
+) -> Iterator[EpisodeArrays]:
+    """Generates the episodes of ``config`` one at a time (only one is held in memory).
+
+    Appends each episode's labels entry to ``records`` and its simulation time to ``sim_seconds``.
+    """
+    kinds = episode_kinds(config)
+    for index, (kind, (init_seed, rng)) in enumerate(zip(kinds, episode_rngs(config), strict=True)):
+        t0 = time.perf_counter()
+        episode = generate_episode(sim, kind, init_seed, rng, config)
+        sim_seconds.append(time.perf_counter() - t0)
+        records.append(episode_record(index, episode))
+        logger.debug("episode %d (%s): %d frames, success %s", index, kind, episode.length, episode.succeeded)
+        if (index + 1) % 10 == 0 or index + 1 == len(kinds):
+            logger.info("Generated %d/%d episodes", index + 1, len(kinds))
+        yield EpisodeArrays(description, episode_arrays(episode))
+
+
+def dataset_labels(config: MetaWorldDataConfig, description: str, records: list[dict]) -> dict:
+    """The content of ``meta/metaworld_labels.json``: config, task, fps, versions, success rates, episodes."""
+    return {
+        "config": config_json(config),
+        "task_description": description,
+        "fps": FPS,
+        "versions": versions(),
+        "success_rate": success_rates([r["kind"] for r in records], [r["success"] for r in records]),
+        "episodes": records,
+    }
+
+
+def config_json(config: MetaWorldDataConfig) -> dict:
+    """``config`` as the labels hold it (tuples as lists)."""
+    return json.loads(json.dumps(asdict(config)))
+
+
 def write_metaworld_dataset(
     out: str | Path,
     config: MetaWorldDataConfig | None = None,
@@ -404,68 +527,24 @@ def write_metaworld_dataset(
     Returns:
         The run's report; ``report.labels`` is what ``meta/metaworld_labels.json`` holds.
     """
-    from lerobot.datasets import LeRobotDataset
-
     from lerobot_sbr.datasets.writing import atomic_output
 
     config = config or MetaWorldDataConfig()
     config.validate()
     repo_id = repo_id or default_repo_id(config.task)
     out = Path(out).resolve()
-    kinds = episode_kinds(config)
     description = task_description(config.task)
     cameras = config.camera_names
+    features = metaworld_features(config.image_size, cameras)
     start = time.perf_counter()
     sim = MetaWorldTask(config.task, config.episode_length, config.image_size, cameras)
-    records, sim_seconds = [], []
+    records: list[dict] = []
+    sim_seconds: list[float] = []
     try:
         with atomic_output(out, force) as stage:
-            ds = LeRobotDataset.create(
-                repo_id,
-                fps=FPS,
-                features=metaworld_features(config.image_size, cameras),
-                root=stage,
-                use_videos=bool(cameras),
-            )
-            for index, (kind, (init_seed, rng)) in enumerate(zip(kinds, episode_rngs(config), strict=True)):
-                t0 = time.perf_counter()
-                ep = generate_episode(sim, kind, init_seed, rng, config)
-                sim_seconds.append(time.perf_counter() - t0)
-                for t in range(ep.length):
-                    frame = {
-                        "observation.state": ep.state[t],
-                        "observation.environment_state": ep.env_state[t],
-                        "action": ep.action[t],
-                        "next.success": np.array([ep.success[t]]),
-                        "task": description,
-                    }
-                    for camera in cameras:
-                        frame[f"observation.images.{camera}"] = ep.images[camera][t]
-                    ds.add_frame(frame)
-                ds.save_episode()
-                records.append(
-                    {
-                        "episode_index": index,
-                        "kind": kind,
-                        "success": ep.succeeded,
-                        "first_success_frame": ep.first_success_frame,
-                        "length": ep.length,
-                        "init_seed": ep.init_seed,
-                        **ep.params,
-                    }
-                )
-                logger.debug("episode %d (%s): %d frames, success %s", index, kind, ep.length, ep.succeeded)
-                if (index + 1) % 10 == 0 or index + 1 == len(kinds):
-                    logger.info("Generated %d/%d episodes", index + 1, len(kinds))
-            ds.finalize()
-            labels = {
-                "config": json.loads(json.dumps(asdict(config))),
-                "task_description": description,
-                "fps": FPS,
-                "versions": versions(),
-                "success_rate": success_rates(kinds, [r["success"] for r in records]),
-                "episodes": records,
-            }
+            episodes = _generated_episodes(sim, config, description, records, sim_seconds)
+            write_episodes(stage, repo_id, FPS, features, episodes)
+            labels = dataset_labels(config, description, records)
             (stage / LABELS_FILE).write_text(json.dumps(labels, indent=2))
     finally:
         sim.close()
@@ -477,12 +556,12 @@ def ensure_metaworld_dataset(
 ) -> Path:
     """Returns ``out``, generating the dataset there first if it is missing or was made with another config.
 
-    For an embedded default dataset (as :func:`lerobot_sbr.sim.toy_reach.ensure_toy_dataset`).
+    For an embedded default dataset, e.g. a benchmark's.
     """
     out = Path(out)
     config = config or MetaWorldDataConfig()
     labels = out / LABELS_FILE
-    wanted = json.loads(json.dumps(asdict(config)))
+    wanted = config_json(config)
     if labels.exists() and json.loads(labels.read_text()).get("config") == wanted:
         return out
     return write_metaworld_dataset(out, config, repo_id=repo_id, force=out.exists()).root
@@ -499,59 +578,3 @@ def read_labels(root: str | Path) -> dict:
     if not path.exists():
         raise SBRError(f"{path} is missing: {root} was not written by `lerobot-sbr make-dataset metaworld`.")
     return json.loads(path.read_text())
-
-
-def config_from_args(args: argparse.Namespace) -> MetaWorldDataConfig:
-    """The generator config of `lerobot-sbr make-dataset metaworld`; flags left at None take the defaults.
-
-    Reads ``task``, ``n_expert``, ``n_imperfect``, ``image_size``, ``cameras`` (names, each may be
-    comma-separated), ``seed``, ``mix`` and ``episode_length`` (all optional on ``args``).
-    """
-    defaults = MetaWorldDataConfig()
-
-    def get(name: str, default):
-        value = getattr(args, name, None)
-        return default if value is None else value
-
-    cameras = get("cameras", None)
-    if cameras is None:
-        cameras = defaults.cameras
-    else:
-        cameras = tuple(c.strip() for v in cameras for c in str(v).split(",") if c.strip())
-    mix = get("mix", None)
-    return MetaWorldDataConfig(
-        task=get("task", defaults.task),
-        n_expert=get("n_expert", defaults.n_expert),
-        n_imperfect=get("n_imperfect", defaults.n_imperfect),
-        episode_length=get("episode_length", defaults.episode_length),
-        image_size=get("image_size", defaults.image_size),
-        cameras=cameras,
-        seed=get("seed", defaults.seed),
-        mix=defaults.mix if mix is None else parse_mix(mix),
-    )
-
-
-def run_make_dataset(args: argparse.Namespace) -> int:
-    """`lerobot-sbr make-dataset metaworld`: writes the dataset, prints where and the success rates.
-
-    Uses ``args.out``, ``args.repo_id`` (None: ``lerobot_sbr/metaworld_<task>``), ``args.force`` and the
-    flags of :func:`config_from_args`.
-    """
-    import datasets
-
-    datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise
-    config = config_from_args(args)
-    repo_id = getattr(args, "repo_id", None) or default_repo_id(config.task)
-    report = write_metaworld_dataset(args.out, config, repo_id=repo_id, force=bool(getattr(args, "force", 0)))
-    n = config.n_expert + config.n_imperfect
-    cams = "no cameras"
-    if config.image_size:
-        cams = f"cameras {', '.join(config.camera_names)} at {config.image_size}px"
-    print(
-        f"Wrote {repo_id} to {report.root}: {config.n_expert} expert + {config.n_imperfect} imperfect "
-        f"episodes of {config.task} ({cams}) in {report.seconds:.0f} s ({report.seconds / n:.2f} s/episode)."
-    )
-    for kind, rate in report.labels["success_rate"].items():
-        print(f"  {kind:<14} success {rate['successes']}/{rate['episodes']} ({100 * rate['rate']:.0f}%)")
-    print(f"Labels: {report.root / LABELS_FILE}")
-    return 0

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.versions import package_versions
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +60,7 @@ assert len(ENV_STATE_NAMES) == ENV_STATE_DIM
 # MuJoCo picks its GL backend when it is first imported: set the headless default as early as possible.
 os.environ.setdefault("MUJOCO_GL", DEFAULT_MUJOCO_GL)
 
+SIM_PACKAGES = ("metaworld", "mujoco")
 INSTALL_HINT = "install the simulation extra: pip install -e '.[sim]' (metaworld==3.1.1, mujoco==3.3.0)"
 
 
@@ -90,12 +92,9 @@ def render_backend() -> str:
 
 
 def versions() -> dict[str, str]:
-    """Versions of the simulator packages and the render backend."""
-    from importlib.metadata import version
-
-    import mujoco
-
-    return {"metaworld": version("metaworld"), "mujoco": mujoco.__version__, "mujoco_gl": render_backend()}
+    """Versions of the simulator packages and the render backend (the dataset labels' ``versions``)."""
+    found = package_versions(SIM_PACKAGES)
+    return {"metaworld": found["metaworld"], "mujoco": found["mujoco"], "mujoco_gl": render_backend()}
 
 
 @cache

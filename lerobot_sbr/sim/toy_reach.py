@@ -8,16 +8,19 @@ wrong goals and failed grasps. Every episode starts from the same distribution o
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.datasets.episode_writer import EpisodeArrays, write_episodes
 from lerobot_sbr.errors import SBRError
 
 TASK = "pick the block and place it on the goal"
 KINDS = ("expert", "noisy", "random", "recovery", "wrong_goal", "failed_grasp")
 LABELS_FILE = "meta/toy_reach_labels.json"
+DEFAULT_REPO_ID = "lerobot_sbr/toy_reach"
 
 
 @dataclass
@@ -156,51 +159,51 @@ def toy_features(image_size: int) -> dict:
     return features
 
 
+def episode_arrays(episode: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """An episode of :func:`generate_episode` by feature name (:func:`toy_features`, camera if rendered)."""
+    arrays = {
+        "observation.state": episode["state"],
+        "observation.environment_state": episode["env"],
+        "action": episode["action"],
+        "next.success": episode["success"],
+    }
+    if "image" in episode:
+        arrays["observation.images.top"] = episode["image"]
+    return arrays
+
+
+def _generated_episodes(
+    config: ToyReachConfig, kinds: list[str], successes: list[bool]
+) -> Iterator[EpisodeArrays]:
+    """Generates the episodes of ``kinds`` one at a time; appends whether each succeeded to ``successes``."""
+    rng = np.random.default_rng(config.seed)
+    for kind in kinds:
+        episode = generate_episode(kind, rng, config)
+        successes.append(bool(episode["success"][-1]))
+        yield EpisodeArrays(TASK, episode_arrays(episode))
+
+
 def write_toy_reach_dataset(
     out: str | Path,
     config: ToyReachConfig | None = None,
-    repo_id: str = "lerobot_sbr/toy_reach",
+    repo_id: str = DEFAULT_REPO_ID,
     force: bool = False,
 ) -> Path:
     """Generates the dataset into ``out`` (atomically) and returns its path.
 
     A ``meta/toy_reach_labels.json`` file records each episode's kind and whether it succeeded.
     """
-    from lerobot.datasets import LeRobotDataset
-
     from lerobot_sbr.datasets.writing import atomic_output
 
     config = config or ToyReachConfig()
     if config.n_expert < 1 or config.n_imperfect < 0:
         raise SBRError("--n-expert must be >= 1 and --n-imperfect >= 0.")
     out = Path(out).resolve()
-    rng = np.random.default_rng(config.seed)
     kinds = episode_kinds(config)
+    successes: list[bool] = []
     with atomic_output(out, force) as stage:
-        ds = LeRobotDataset.create(
-            repo_id,
-            fps=config.fps,
-            features=toy_features(config.image_size),
-            root=stage,
-            use_videos=bool(config.image_size),
-        )
-        successes = []
-        for kind in kinds:
-            ep = generate_episode(kind, rng, config)
-            for t in range(config.episode_length):
-                frame = {
-                    "observation.state": ep["state"][t],
-                    "observation.environment_state": ep["env"][t],
-                    "action": ep["action"][t],
-                    "next.success": np.array([ep["success"][t]]),
-                    "task": TASK,
-                }
-                if config.image_size:
-                    frame["observation.images.top"] = ep["image"][t]
-                ds.add_frame(frame)
-            ds.save_episode()
-            successes.append(bool(ep["success"][-1]))
-        ds.finalize()
+        episodes = _generated_episodes(config, kinds, successes)
+        write_episodes(stage, repo_id, config.fps, toy_features(config.image_size), episodes)
         labels = {
             "config": asdict(config),
             "episodes": [

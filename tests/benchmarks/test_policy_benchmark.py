@@ -1,19 +1,15 @@
 """Fast checks of the policy benchmark's pure functions (no training, no simulator)."""
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "policy_benchmark.py"
-_spec = importlib.util.spec_from_file_location("policy_benchmark", _PATH)
-pb = importlib.util.module_from_spec(_spec)
-sys.modules["policy_benchmark"] = pb  # dataclasses look the module up
-_spec.loader.exec_module(pb)
+from benchmarks import policy_benchmark as pb
+
+_PATH = Path(pb.__file__).resolve()
 
 
 def test_mean_se():

@@ -7,8 +7,8 @@ import pytest
 import torch
 import torchvision
 
-import lerobot_sbr.datasets.camera_features as image_features
-from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_arrays
+import lerobot_sbr.datasets.camera_frames as camera_frames
+from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
 from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 from lerobot_sbr.errors import SBRError
 
@@ -67,7 +67,8 @@ def test_scratch_frames_have_the_right_shape_in_frame_order(video_dataset, tmp_p
     opts = ImageFeatureOptions(
         kind="scratch", scratch_size=8, cache_dir=str(tmp_path / "cache"), progress=False
     )
-    kind, arrays = camera_arrays(_source(video_dataset), opts)
+    features = camera_features(_source(video_dataset), opts)
+    kind, arrays = features.kind, features.blocks
     assert kind == "scratch" and list(arrays) == ["observation.images.front", "observation.images.wrist"]
     for channel, key in enumerate(arrays):
         frames = arrays[key]
@@ -92,33 +93,36 @@ def test_pretrained_features_and_cameras_subset(video_dataset, tmp_path):
         cache_dir=str(tmp_path / "cache"),
         progress=False,
     )
-    _, arrays = camera_arrays(_source(video_dataset), opts)
+    arrays = camera_features(_source(video_dataset), opts).blocks
     assert list(arrays) == ["observation.images.wrist"]
     feats = arrays["observation.images.wrist"]
     assert feats.shape == (EPISODES * LENGTH, 512) and feats.dtype == np.float32
     assert np.isfinite(feats).all() and feats.std(axis=0).max() > 0
     with pytest.raises(SBRError, match="--cameras names 'side'"):
-        camera_arrays(_source(video_dataset), ImageFeatureOptions(kind="scratch", cameras=["side"]))
+        camera_features(_source(video_dataset), ImageFeatureOptions(kind="scratch", cameras=["side"]))
 
 
 def test_cache_hit_decodes_nothing(video_dataset, tmp_path, monkeypatch):
     cache = tmp_path / "cache"
     first_opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
-    _, first = camera_arrays(_source(video_dataset), first_opts)
-    assert first_opts.stats["cache_misses"] == 2
+    first_run = camera_features(_source(video_dataset), first_opts)
+    first = first_run.blocks
+    assert first_run.stats["cache_misses"] == 2
+    assert list(first_run.stats) == ["cache_misses", "decode_s", "encode_s"]
 
     def no_decode(*args, **kwargs):
         raise AssertionError("a warm cache must not decode any video")
 
-    monkeypatch.setattr(image_features, "iter_episode_frames", no_decode)
+    monkeypatch.setattr(camera_frames, "iter_episode_frames", no_decode)
     second_opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
-    _, second = camera_arrays(_source(video_dataset), second_opts)
-    assert second_opts.stats == {"cache_hits": 2}
+    second_run = camera_features(_source(video_dataset), second_opts)
+    second = second_run.blocks
+    assert second_run.stats == {"cache_hits": 2}
     for key in first:
         np.testing.assert_array_equal(first[key], second[key])
     # Another resolution is another entry: it must decode.
     with pytest.raises(AssertionError, match="must not decode"):
-        camera_arrays(
+        camera_features(
             _source(video_dataset),
             ImageFeatureOptions(kind="scratch", scratch_size=16, cache_dir=str(cache), progress=False),
         )
@@ -127,7 +131,7 @@ def test_cache_hit_decodes_nothing(video_dataset, tmp_path, monkeypatch):
 def test_corrupt_or_half_written_entries_are_rebuilt(video_dataset, tmp_path):
     cache = tmp_path / "cache"
     opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
-    _, good = camera_arrays(_source(video_dataset), opts)
+    good = camera_features(_source(video_dataset), opts).blocks
     data_files = sorted(cache.glob("*.npy"))
     assert len(data_files) == 2
     raw = bytearray(data_files[0].read_bytes())
@@ -135,10 +139,16 @@ def test_corrupt_or_half_written_entries_are_rebuilt(video_dataset, tmp_path):
     data_files[0].write_bytes(bytes(raw))
     data_files[1].with_suffix(".json").unlink()  # as if killed between writing the data and its sidecar
     opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
-    _, rebuilt = camera_arrays(_source(video_dataset), opts)
-    assert opts.stats["cache_misses"] == 2
+    rebuilt_run = camera_features(_source(video_dataset), opts)
+    rebuilt = rebuilt_run.blocks
+    assert rebuilt_run.stats["cache_misses"] == 2
     for key in good:
         np.testing.assert_array_equal(good[key], rebuilt[key])
     opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
-    camera_arrays(_source(video_dataset), opts)
-    assert opts.stats == {"cache_hits": 2}
+    warm = camera_features(_source(video_dataset), opts)
+    assert warm.stats == {"cache_hits": 2}
+
+
+def test_kind_none_has_no_blocks(video_dataset):
+    features = camera_features(_source(video_dataset), ImageFeatureOptions(kind="none"))
+    assert (features.kind, features.blocks, features.stats) == ("none", {}, {})

@@ -3,10 +3,12 @@
 import json
 
 import numpy as np
+import pytest
 from conftest import FAST_ARGS, run_cli
 
 from lerobot_sbr.constants import NOT_RETRIEVED
 from lerobot_sbr.engine.ilid import IlidConfig, ilid_select, select_by_resulting_states
+from lerobot_sbr.errors import ParameterError
 
 
 def test_selection_by_resulting_states_by_hand():
@@ -30,6 +32,21 @@ def test_discriminator_finds_the_frames_leading_into_the_expert_region():
     selected = np.flatnonzero(result.step != NOT_RETRIEVED)
     assert len(selected) > 0 and np.all(selected < 20), selected
     assert result.expert_like[19] and not result.expert_like[20:].any()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("k", 0), ("gamma", 0.0), ("gamma", 1.5), ("threshold", 0.0), ("threshold", 1.0)]
+)
+def test_bad_config_raises_on_construction_naming_the_field(field, value):
+    with pytest.raises(ParameterError) as error:
+        IlidConfig(**{field: value})
+    assert error.value.parameter == field
+    assert field in str(error.value) and "--" not in str(error.value)
+    config = IlidConfig()
+    config.validate()
+    object.__setattr__(config, field, value)
+    with pytest.raises(ParameterError):
+        config.validate()
 
 
 def test_cli_method_ilid_writes_a_dataset(toy_plain, tmp_path):

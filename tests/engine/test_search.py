@@ -15,7 +15,7 @@ from lerobot_sbr.engine.search import (
     nearest_distances,
     predecessor_valid,
 )
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 MODES = ("literal", "trace")
 
@@ -227,11 +227,36 @@ def test_k_one_runs_a_single_step():
     ],
 )
 def test_bad_parameters_raise(overrides):
-    config = SearchConfig(**{"delta": 0.95, "k": 3, "gamma": 0.9, **overrides})
+    values = {"delta": 0.95, "k": 3, "gamma": 0.9, **overrides}
+    # Construction validates, so a bad config never reaches backward_search.
     with pytest.raises(SBRError):
+        SearchConfig(**values)
+    with pytest.raises(SBRError):
+        backward_search(CHAIN_EXPERT, CHAIN, np.zeros(10, int), SearchConfig(**values))
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("delta", 1.2), ("k", 0), ("gamma", 0.0), ("mode", "forward"), ("reference_chunk", 0), ("dtype", "x")],
+)
+def test_parameter_errors_name_the_field_and_no_flag(field, value):
+    with pytest.raises(ParameterError) as error:
+        SearchConfig(**{field: value})
+    assert error.value.parameter == field
+    assert field in str(error.value) and "--" not in str(error.value)
+    assert str(error.value.for_flag("--x")).startswith("--x: ")
+    # validate() runs the same checks again on an existing config.
+    config = SearchConfig()
+    config.validate()
+    object.__setattr__(config, field, value)
+    with pytest.raises(ParameterError, match=field):
         config.validate()
-    with pytest.raises(SBRError):
-        backward_search(CHAIN_EXPERT, CHAIN, np.zeros(10, int), config)
+
+
+def test_delta_message():
+    with pytest.raises(ParameterError) as error:
+        SearchConfig(delta=1.2)
+    assert str(error.value) == "delta (δ) must be in [0, 1), got 1.2. Values near 1 are typical (0.9-0.99)."
 
 
 def test_boundary_parameters_are_accepted():

@@ -17,7 +17,7 @@ from lerobot_sbr.engine.world_model_training import (
     train_world_model,
     window_starts,
 )
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 STATE_DIM, ACTION_DIM, EPISODES, LENGTH = 4, 2, 12, 40
 
@@ -162,6 +162,26 @@ def test_embed_none_returns_the_states_and_bad_modes_raise(system):
 def test_bad_world_model_config_raises(overrides):
     with pytest.raises(SBRError):
         small_config(**overrides).validate()
+    # Construction alone raises, naming the field; validate() re-checks a config changed afterwards.
+    with pytest.raises(ParameterError) as error:
+        small_config(**overrides)
+    assert error.value.parameter == next(iter(overrides))
+    assert "--" not in str(error.value)
+    config = small_config()
+    setattr(config, *next(iter(overrides.items())))
+    with pytest.raises(ParameterError):
+        config.validate()
+    with pytest.raises(ParameterError):
+        train_world_model(np.zeros((4, 1)), np.zeros((4, 1)), np.zeros(4, int), config, progress=False)
+
+
+def test_embed_mode_errors_name_the_mode_parameter(system):
+    _, states, actions, ep = system
+    images = np.zeros((len(states), 1, 3, 8, 8), np.uint8)
+    for mode, kwargs in (("vae", {}), ("none", {"images": images})):
+        with pytest.raises(ParameterError) as error:
+            embed(states, actions, ep, mode, **kwargs)
+        assert error.value.parameter == "mode" and "--" not in str(error.value)
 
 
 def test_encode_states_matches_the_encoder_and_batches():
@@ -302,6 +322,23 @@ def test_nan_input_raises_naming_the_row():
     with pytest.raises(SBRError, match="row 13"):
         standardize_actions(values)
     check_finite("states", values[:13])  # clean rows pass
+
+
+def test_nan_input_raises_naming_the_episode_and_frame():
+    values = np.random.default_rng(0).normal(size=(20, 4))
+    values[13, 2] = np.nan
+    values[17, 0] = np.inf
+    episode_index = np.repeat([4, 7], 10)
+    frame_index = np.tile(np.arange(10), 2)
+    with pytest.raises(SBRError) as error:
+        check_finite("observation.state", values, episode_index=episode_index, frame_index=frame_index)
+    assert str(error.value) == (
+        "'observation.state' holds NaN or inf in 2 frame(s) of episode(s) [7] (first: episode 7, frame 3). "
+        "Remove those episodes with lerobot.datasets.delete_episodes, or fix the recording, before retrieval."
+    )
+    check_finite("states", values[:13], episode_index[:13], frame_index[:13])
+    with pytest.raises(ValueError, match="both"):
+        check_finite("states", values[:13], episode_index=episode_index[:13])
 
 
 def test_standardizer_bad_shapes_raise():

@@ -22,9 +22,10 @@ import numpy as np
 import pytest
 from conftest import MAIN_RUN_ARGS, VENV_BIN, CliResult
 
+from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
-from lerobot_sbr.inspection.output import ARRAYS_NAME, REPORT_NAME, RETRIEVED
+from lerobot_sbr.inspection.output import RETRIEVED
 from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
 
 CAMERA = "/camera/top"

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lerobot_sbr.datasets.retrieval_output import EXPERT_SOURCE, MAIN_SOURCE
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.latent_map import latent_map, pca, tsne
 from lerobot_sbr.inspection.output import (
     EXPERT,
-    EXPERT_SOURCE,
-    MAIN_SOURCE,
     REACHED,
     REJECTED,
     RETRIEVED,

@@ -17,10 +17,12 @@ import pytest
 import torch
 from conftest import VENV_BIN
 from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 
 import lerobot_policy_sbr  # noqa: F401  (registers baku_sbr)
+from lerobot_sbr.policies.baku_sbr.augmentation import color_jitter, random_shift
 from lerobot_sbr.policies.baku_sbr.configuration_baku_sbr import SBR_WEIGHT_KEY, BakuSbrConfig
-from lerobot_sbr.policies.baku_sbr.layers import GMMHead, TemporalEnsembler, color_jitter, random_shift
+from lerobot_sbr.policies.baku_sbr.heads import GMMHead
 from lerobot_sbr.policies.baku_sbr.modeling_baku_sbr import BakuSbrPolicy
 from lerobot_sbr.policies.baku_sbr.sbr_weights import read_sbr_weights
 
@@ -243,6 +245,7 @@ def test_plugin_discovery_registers_baku_sbr_without_importing_the_model():
     loaded = proc.stdout.strip().splitlines()[-1]
     assert "configuration_baku_sbr" in loaded
     assert "modeling_baku_sbr" not in loaded and "layers" not in loaded
+    assert not any(name in loaded for name in ("augmentation", "encoders", "trunk", "heads"))
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -338,9 +341,8 @@ def test_temporal_ensembling_equals_a_hand_computation():
         weights = [math.exp(-coeff * i) for i in range(len(sources))]
         expected = sum(w * chunks[s][:, t - s] for w, s in zip(weights, sources, strict=True)) / sum(weights)
         assert torch.allclose(action, expected, atol=1e-6), t
-    # LeRobot's ACT ensembler (an independent, online implementation) agrees.
-    from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
-
+    # The policy uses LeRobot's ACT ensembler (an online implementation); a fresh one agrees.
+    assert isinstance(policy.temporal_ensembler, ACTTemporalEnsembler)
     act = ACTTemporalEnsembler(coeff, chunk)
     for t, c in enumerate(chunks):
         assert torch.allclose(act.update(c.clone()), actions[t], atol=1e-6)
@@ -369,7 +371,7 @@ def test_plain_chunk_execution_runs_n_action_steps_per_prediction():
 
 
 def test_ensembler_forgets_on_reset():
-    ens = TemporalEnsembler(0.01, 3)
+    ens = ACTTemporalEnsembler(0.01, 3)
     a = ens.update(torch.ones(1, 3, 2))
     assert torch.equal(a, torch.ones(1, 2))
     ens.reset()
@@ -644,3 +646,25 @@ def test_r3m_backbone_needs_weights(tmp_path):
     config = make_config(vision_backbone="r3m18", r3m_weights=str(tmp_path / "missing.bin"))
     with pytest.raises(ValueError, match="does not exist"):
         BakuSbrPolicy(config)
+
+
+def test_resize_images_uses_the_retrieval_paths_antialiased_resize():
+    from lerobot_sbr.frozen_encoders import resize_frames
+
+    big = make_config({FRONT: (32, 32)}, resize_images=[16, 16])
+    small = make_config({FRONT: (16, 16)})
+    policy = BakuSbrPolicy(big).eval()
+    reference = BakuSbrPolicy(small).eval()
+    reference.load_state_dict(policy.state_dict())
+    obs = observation(big, 2)
+    resized = resize_frames(obs[FRONT], (16, 16))
+    assert torch.equal(
+        resized,
+        torch.nn.functional.interpolate(
+            obs[FRONT], size=(16, 16), mode="bilinear", antialias=True, align_corners=False
+        ),
+    )
+    chunk = policy.predict_action_chunk(obs)
+    assert torch.allclose(chunk, reference.predict_action_chunk(obs | {FRONT: resized}), atol=1e-6)
+    aliased = torch.nn.functional.interpolate(obs[FRONT], size=(16, 16), mode="bilinear", align_corners=False)
+    assert not torch.allclose(chunk, reference.predict_action_chunk(obs | {FRONT: aliased}), atol=1e-6)

@@ -66,6 +66,14 @@ ARG_CASES = {
     "gamma 0": ([*EXPERTS, "--gamma", "0"], ["--gamma", "(0, 1]", "got 0"]),
     "gamma 1.5": ([*EXPERTS, "--gamma", "1.5"], ["--gamma", "(0, 1]", "got 1.5"]),
     "negative context": ([*EXPERTS, "--context-after", "-1"], ["--context-after", ">= 0"]),
+    # Engine configs name their parameter (ParameterError); the command names the flag that sets it.
+    "lambda 2": ([*EXPERTS, "--lam", "2"], ["--lam", "(0, 1]", "got 2.0"]),
+    "no world-model batch": ([*EXPERTS, "--wm-batch-size", "0"], ["--wm-batch-size", ">= 1", "got 0"]),
+    "negative horizon": ([*EXPERTS, "--horizon", "-1"], ["--horizon", ">= 0"]),
+    "ilid threshold 1.5": (
+        [*EXPERTS, "--method", "ilid", "--ilid-threshold", "1.5"],
+        ["--ilid-threshold", "(0, 1)", "got 1.5"],
+    ),
 }
 
 
@@ -74,6 +82,54 @@ def test_bad_arguments(cli, fast_args, toy_plain, tmp_path, case):
     args, words = ARG_CASES[case]
     out = tmp_path / "out"
     assert_fails(retrieve(cli, fast_args, toy_plain, out, *args), *words)
+    assert_nothing_written(out, toy_plain)
+
+
+def _config_file(tmp_path, values: dict):
+    path = tmp_path / "retrieve.json"
+    path.write_text(json.dumps(values))
+    return path
+
+
+def test_flags_win_over_the_config_file(tmp_path):
+    from lerobot_sbr.cli import build_parser
+    from lerobot_sbr.retrieve.command import options_from_args
+
+    config = _config_file(
+        tmp_path, {"repo_id": "me/data", "k": 3, "delta": 0.9, "no_progress": True, "wm_steps": 7, "seed": 4}
+    )
+    args = build_parser().parse_args(["retrieve", "--config", str(config), "--k", "5", "--seed", "0"])
+    opts = options_from_args(args)
+    assert (opts.repo_id, opts.k, opts.deltas, opts.progress) == ("me/data", 5, [0.9], False)
+    assert (opts.world_model.steps, opts.world_model.seed, opts.world_model.horizon) == (7, 0, 5)
+    assert opts.image.progress is False and opts.image.device == opts.device == "cpu"
+
+
+@pytest.mark.parametrize(
+    ("values", "words"),
+    [
+        ({"repo_id": "me/data", "deltas": [0.9]}, ["unknown key 'deltas'", "flag names"]),
+        ({"repo_id": "me/data", "config": "other.json"}, ["unknown key 'config'"]),
+        (["not", "an", "object"], ["json object"]),
+    ],
+)
+def test_bad_config_file(cli, tmp_path, values, words):
+    result = cli(["retrieve", "--config", _config_file(tmp_path, values)])
+    assert_fails(result, "--config", *words)
+
+
+def test_unreadable_config_file(cli, tmp_path):
+    assert_fails(cli(["retrieve", "--config", tmp_path / "missing.json"]), "cannot read --config")
+
+
+def test_cuda_device_without_a_gpu(cli, fast_args, toy_plain, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    out = tmp_path / "out"
+    result = retrieve(cli, fast_args, toy_plain, out, *EXPERTS, "--device", "cuda")
+    assert_fails(result, "--device cuda", "no GPU", "--device cpu")
     assert_nothing_written(out, toy_plain)
 
 

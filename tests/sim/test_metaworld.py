@@ -22,6 +22,7 @@ import pytest  # noqa: E402
 from conftest import VENV_BIN, tree_hashes  # noqa: E402
 
 from lerobot_sbr.errors import SBRError  # noqa: E402
+from lerobot_sbr.sim.command import make_metaworld  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import (  # noqa: E402
     LABELS_FILE,
     MetaWorldDataConfig,
@@ -29,7 +30,6 @@ from lerobot_sbr.sim.metaworld_data import (  # noqa: E402
     generate_episode,
     parse_mix,
     read_labels,
-    run_make_dataset,
     write_metaworld_dataset,
 )
 from lerobot_sbr.sim.metaworld_env import ENV_TYPE, SbrMetaWorldEnvConfig  # noqa: E402
@@ -305,14 +305,14 @@ def test_make_dataset_entry_point_and_errors(tmp_path, capsys):
         repo_id=None,
         force=False,
     )
-    assert run_make_dataset(args) == 0
+    assert make_metaworld(args) == 0
     printed = capsys.readouterr().out
     assert "lerobot_sbr/metaworld_push_v3" in printed and "random" in printed
     labels = json.loads((tmp_path / "push" / LABELS_FILE).read_text())
     assert labels["config"]["task"] == "push-v3" and labels["config"]["mix"] == ["random"]
     assert [e["length"] for e in labels["episodes"]] == [30, 30]
     with pytest.raises(SBRError, match="already exists"):
-        run_make_dataset(args)
+        make_metaworld(args)
     # ensure_metaworld_dataset keeps a dataset of the same config and regenerates one of another.
     same = MetaWorldDataConfig(
         task="push-v3", n_expert=1, n_imperfect=1, mix=("random",), episode_length=30, image_size=0, seed=0

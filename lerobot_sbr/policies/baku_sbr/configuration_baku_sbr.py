@@ -13,9 +13,8 @@ from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTr
 from lerobot.optim import AdamWConfig
 from lerobot.utils.constants import ACTION
 
-from lerobot_sbr.constants import WEIGHT_KEY
-
-SBR_WEIGHT_KEY = WEIGHT_KEY  # the output column the policy weights its loss by
+# The output column the policy weights its loss by (re-exported; defined once in lerobot_sbr.constants).
+from lerobot_sbr.constants import WEIGHT_KEY as SBR_WEIGHT_KEY
 
 VISION_BACKBONES = ("baku_resnet18", "r3m18", "r3m34", "r3m50")
 ACTION_HEADS = ("mlp", "gmm")
@@ -57,8 +56,9 @@ class BakuSbrConfig(PreTrainedConfig):
         resnet_stages: Residual stages of the BAKU ResNet-18 kept (1 to 4; BAKU cuts after the second).
         groupnorm_channels_per_group: Channels per GroupNorm group in the BAKU encoder.
         spatial_softmax_keypoints: Keypoints of the spatial-softmax head.
-        resize_images: ``[height, width]`` every camera is resized to before the encoder; None requires all
-            cameras to have the same size.
+        resize_images: ``[height, width]`` every camera is resized to before the encoder (bilinear with
+            antialiasing, as the retrieval encoders: :func:`lerobot_sbr.frozen_encoders.resize_frames`); None
+            requires all cameras to have the same size.
         token_dim: Width of the observation tokens (encoder outputs) before the trunk's input projection.
         state_hidden_dim: Hidden width of the per-state-feature MLPs.
         dim_model: Trunk width.

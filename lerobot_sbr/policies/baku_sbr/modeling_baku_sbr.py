@@ -16,26 +16,21 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F  # noqa: N812
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
+from lerobot_sbr.frozen_encoders import resize_frames
+
+from .augmentation import color_jitter, random_shift
 from .configuration_baku_sbr import BakuSbrConfig
-from .layers import (
-    BakuResNetEncoder,
-    DeterministicHead,
-    GMMHead,
-    GPTTrunk,
-    R3MImageEncoder,
-    TemporalEnsembler,
-    color_jitter,
-    mlp,
-    random_shift,
-)
+from .encoders import BakuResNetEncoder, R3MImageEncoder
+from .heads import DeterministicHead, GMMHead, mlp
 from .sbr_weights import read_sbr_weights
 from .task_embedding import TaskEmbedder
+from .trunk import GPTTrunk
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +77,7 @@ class BakuSbrPolicy(PreTrainedPolicy):
         self.sbr_weights_source: str | None = None
         self._load_sbr_weights(dataset_meta)
         self.temporal_ensembler = (
-            TemporalEnsembler(config.temporal_ensemble_coeff, config.chunk_size)
+            ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.chunk_size)
             if config.temporal_ensemble_coeff is not None
             else None
         )
@@ -277,10 +272,53 @@ class BakuSbrPolicy(PreTrainedPolicy):
         return inputs
 
 
-def _resize(images: Tensor, size: tuple[int, int]) -> Tensor:
-    """Bilinear resize of ``(B, T, 3, H, W)`` frames to ``size``."""
-    flat = F.interpolate(images.flatten(0, 1), size=size, mode="bilinear", align_corners=False)
-    return flat.unflatten(0, images.shape[:2])
+def _make_image_encoder(config: BakuSbrConfig, film_dim: int | None, load_weights: bool) -> nn.Module:
+    """The shared camera encoder: R3M, or BAKU's ResNet-18 (FiLM-conditioned when ``film_dim`` is set).
+
+    Args:
+        config: The policy configuration.
+        film_dim: Width of the FiLM conditioning vector; None disables FiLM.
+        load_weights: Load the R3M weights (False when a checkpoint will provide them).
+    """
+    if config.uses_r3m:
+        return R3MImageEncoder(
+            config.vision_backbone,
+            config.r3m_weights,
+            config.token_dim,
+            freeze=config.freeze_vision_backbone,
+            load_weights=load_weights,
+        )
+    return BakuResNetEncoder(
+        config.token_dim,
+        stages=config.resnet_stages,
+        channels_per_group=config.groupnorm_channels_per_group,
+        num_keypoints=config.spatial_softmax_keypoints,
+        film_dim=film_dim,
+    )
+
+
+def _make_head(config: BakuSbrConfig) -> DeterministicHead | GMMHead:
+    """The action head of ``config.action_head``: deterministic MLP or Gaussian mixture."""
+    action_dim = config.action_feature.shape[0]
+    if config.action_head == "mlp":
+        return DeterministicHead(
+            config.dim_model,
+            config.head_hidden_dim,
+            config.head_layers,
+            config.chunk_size,
+            action_dim,
+            config.mlp_loss,
+        )
+    return GMMHead(
+        config.dim_model,
+        config.head_hidden_dim,
+        config.head_layers,
+        config.chunk_size,
+        action_dim,
+        config.gmm_modes,
+        config.gmm_min_std,
+        config.gmm_inference,
+    )
 
 
 class BakuSbr(nn.Module):
@@ -305,24 +343,9 @@ class BakuSbr(nn.Module):
         )
         film_dim = self.task_embedder.dim if self.task_embedder is not None and config.film else None
 
-        self.image_encoder: nn.Module | None = None
-        if self.n_cameras:
-            if config.uses_r3m:
-                self.image_encoder = R3MImageEncoder(
-                    config.vision_backbone,
-                    config.r3m_weights,
-                    config.token_dim,
-                    freeze=config.freeze_vision_backbone,
-                    load_weights=load_pretrained_backbone,
-                )
-            else:
-                self.image_encoder = BakuResNetEncoder(
-                    config.token_dim,
-                    stages=config.resnet_stages,
-                    channels_per_group=config.groupnorm_channels_per_group,
-                    num_keypoints=config.spatial_softmax_keypoints,
-                    film_dim=film_dim,
-                )
+        self.image_encoder: nn.Module | None = (
+            _make_image_encoder(config, film_dim, load_pretrained_backbone) if self.n_cameras else None
+        )
         self.state_encoders = nn.ModuleList(
             mlp(ft.shape[0], config.state_hidden_dim, config.token_dim, n_hidden=2)
             for ft in config.state_features.values()
@@ -337,34 +360,13 @@ class BakuSbr(nn.Module):
         self.trunk = GPTTrunk(
             config.dim_model, config.n_layers, config.n_heads, config.dim_feedforward, config.dropout, max_len
         )
-        action_dim = config.action_feature.shape[0]
-        if config.action_head == "mlp":
-            self.head: DeterministicHead | GMMHead = DeterministicHead(
-                config.dim_model,
-                config.head_hidden_dim,
-                config.head_layers,
-                config.chunk_size,
-                action_dim,
-                config.mlp_loss,
-            )
-        else:
-            self.head = GMMHead(
-                config.dim_model,
-                config.head_hidden_dim,
-                config.head_layers,
-                config.chunk_size,
-                action_dim,
-                config.gmm_modes,
-                config.gmm_min_std,
-                config.gmm_inference,
-            )
+        self.head = _make_head(config)
 
     def _encode_images(self, images: list[Tensor], task_emb: Tensor | None) -> Tensor:
         """Camera tokens ``(B, T, N, token_dim)`` from per-camera ``(B, T, 3, H, W)`` tensors in [0, 1]."""
         config = self.config
         if config.resize_images is not None:
-            size = tuple(config.resize_images)
-            images = [x if tuple(x.shape[-2:]) == size else _resize(x, size) for x in images]
+            images = [resize_frames(x, tuple(config.resize_images)) for x in images]
         shapes = {tuple(x.shape[-3:]) for x in images}
         if len(shapes) > 1:
             raise ValueError(

@@ -1,0 +1,415 @@
+"""The options of `lerobot-sbr retrieve`, declared once.
+
+Each field of :class:`RetrieveOptions` carries its command-line :class:`Flag` in its metadata (the nested
+``world_model`` and ``image`` fields carry one per field of their config). From these come the parser's
+flags (:func:`add_option_flags`), the keys of a ``--config`` file (:func:`read_config_file`), the options
+of a parsed command line (:func:`options_from_flags`) and the flag that an engine ``ParameterError`` names
+(:data:`PARAMETER_FLAGS`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import types
+import typing
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from lerobot_sbr.datasets.camera_features import IMAGE_FEATURES, ImageFeatureOptions
+from lerobot_sbr.engine.ilid import IlidConfig
+from lerobot_sbr.engine.search import SEARCH_MODES, SearchConfig
+from lerobot_sbr.engine.world_model_training import ENCODER_MODES, WorldModelConfig
+from lerobot_sbr.errors import SBRError
+
+logger = logging.getLogger(__name__)
+
+METHODS = ("sbr", "ilid")
+
+SOURCE = "source dataset"
+EXPERTS = "expert episodes (exactly one)"
+SEARCH = "search"
+CAMERAS = "camera features"
+ENCODER = "state encoder"
+OUTPUT = "output"
+
+
+@dataclass(frozen=True)
+class Flag:
+    """How one option appears on the command line; argparse's type and nargs follow the field's type.
+
+    Attributes:
+        name: The flag, e.g. ``--delta``. Its dest, which is also its ``--config`` key, is the name without
+            the dashes and with '_' for '-' (``--wm-steps``: ``wm_steps``).
+        group: The ``--help`` section.
+        help: Help text.
+        choices: Allowed values.
+        parameter: The engine-config field the option sets, when its name differs from the option's (for
+            ``--search``: SearchConfig's ``mode``), so a ``ParameterError`` about it names this flag.
+        negate: A switch that sets the option to False (``--no-progress`` for ``progress``).
+    """
+
+    name: str
+    group: str
+    help: str | None = None
+    choices: tuple[str, ...] | None = None
+    parameter: str | None = None
+    negate: bool = False
+
+    @property
+    def dest(self) -> str:
+        """The argparse dest and ``--config`` key."""
+        return self.name.removeprefix("--").replace("-", "_")
+
+
+def _option(default: Any = MISSING, flag: Flag | None = None, factory: Any = MISSING) -> Any:
+    """A dataclass field with its flag (no flag: the option is not on the command line)."""
+    return field(default=default, default_factory=factory, metadata={"flag": flag} if flag else {})
+
+
+def _nested(factory: type, flags: dict[str, Flag]) -> Any:
+    """A field holding a config dataclass whose fields listed in ``flags`` are set by those flags."""
+    return field(default_factory=factory, metadata={"flags": flags})
+
+
+@dataclass
+class RetrieveOptions:
+    """Everything `lerobot-sbr retrieve` takes (see ``lerobot-sbr retrieve --help``); fields are in the
+    order of the flags in ``--help``."""
+
+    repo_id: str = _option(
+        flag=Flag("--repo-id", SOURCE, "Source LeRobotDataset repo id, e.g. user/pour_tea (required).")
+    )
+    root: str | None = _option(
+        None, Flag("--root", SOURCE, "Local folder of the source dataset (otherwise the hub / HF cache).")
+    )
+    revision: str | None = _option(None, Flag("--revision", SOURCE, "Hub revision of the source dataset."))
+    expert_episodes: str | None = _option(
+        None, Flag("--expert-episodes", EXPERTS, "Expert episode indices, e.g. '0-19,25'.")
+    )
+    expert_task: str | None = _option(
+        None, Flag("--expert-task", EXPERTS, "Episodes with this task string are expert.")
+    )
+    expert_repo_id: str | None = _option(
+        None,
+        Flag("--expert-repo-id", EXPERTS, "A second dataset (same features and fps) holding the experts."),
+    )
+    expert_root: str | None = _option(
+        None, Flag("--expert-root", EXPERTS, "Local folder of --expert-repo-id.")
+    )
+    expert_success_key: str | None = _option(
+        None,
+        Flag(
+            "--expert-success-key",
+            EXPERTS,
+            "Per-frame boolean feature (e.g. next.success): episodes whose last frame is true are expert.",
+        ),
+    )
+    method: str = _option(
+        "sbr",
+        Flag(
+            "--method",
+            SEARCH,
+            "sbr: backward state-based search (default); ilid: the ILID-style baseline (a state "
+            "discriminator; transitions whose state K steps ahead is expert-like).",
+            choices=METHODS,
+        ),
+    )
+    ilid_threshold: float = _option(
+        0.5,
+        Flag(
+            "--ilid-threshold",
+            SEARCH,
+            "--method ilid: discriminator probability above which a state is expert-like.",
+            parameter="threshold",
+        ),
+    )
+    deltas: list[float] = _option(
+        factory=lambda: [0.95],
+        flag=Flag(
+            "--delta",
+            SEARCH,
+            "Threshold δ in [0, 1) on F; several values only with --dry-run. Default 0.95.",
+            parameter="delta",
+        ),
+    )
+    k: int = _option(10, Flag("--k", SEARCH, "Search steps K >= 1. Default 10."))
+    gamma: float = _option(0.9, Flag("--gamma", SEARCH, "Weight decay γ in (0, 1]: step k weighs γ^k."))
+    search: str = _option(
+        "trace",
+        Flag(
+            "--search",
+            SEARCH,
+            "'trace' extends segments without holes; 'literal' is paper eq. 4-8 as written.",
+            choices=SEARCH_MODES,
+            parameter="mode",
+        ),
+    )
+    context_before: int = _option(
+        0,
+        Flag(
+            "--context-before",
+            SEARCH,
+            "Context frames (weight 0) before each segment: the policy's observation history - 1.",
+        ),
+    )
+    context_after: int = _option(
+        9,
+        Flag(
+            "--context-after",
+            SEARCH,
+            "Context frames (weight 0) after each segment: the policy's action chunk - 1.",
+        ),
+    )
+    image: ImageFeatureOptions = _nested(
+        ImageFeatureOptions,
+        {
+            "kind": Flag(
+                "--image-features",
+                CAMERAS,
+                "How camera frames enter the state: frozen R3M/ResNet-18 features, 'scratch' (a small "
+                "conv encoder trained with the world model; works offline) or none. Default r3m18 when the "
+                "dataset has cameras.",
+                choices=IMAGE_FEATURES,
+            ),
+            "cameras": Flag("--cameras", CAMERAS, "Camera keys to use (default: all observation.images.*)."),
+            "r3m_weights": Flag(
+                "--r3m-weights",
+                CAMERAS,
+                "R3M weights: a local file (hub or original layout) or a hub repo id.",
+            ),
+            "resnet_weights": Flag(
+                "--resnet-weights",
+                CAMERAS,
+                "ImageNet ResNet-18 state dict (default: torchvision's cache).",
+            ),
+            "scratch_size": Flag("--scratch-size", CAMERAS, "Frame side for --image-features scratch."),
+            "cache_dir": Flag(
+                "--cache-dir", CAMERAS, "Feature cache folder (default: under the LeRobot cache)."
+            ),
+        },
+    )
+    encoder: str = _option(
+        "world_model",
+        Flag(
+            "--encoder",
+            ENCODER,
+            "world_model (eq. 3), autoencoder (reconstruction only) or none (raw states).",
+            choices=ENCODER_MODES,
+        ),
+    )
+    world_model: WorldModelConfig = _nested(
+        WorldModelConfig,
+        {
+            "latent_dim": Flag("--latent-dim", ENCODER),
+            "hidden_dim": Flag("--hidden-dim", ENCODER),
+            "horizon": Flag("--horizon", ENCODER, "Latent rollout steps H."),
+            "lam": Flag("--lam", ENCODER, "Loss decay λ in (0, 1]."),
+            "steps": Flag("--wm-steps", ENCODER, "World-model gradient steps."),
+            "batch_size": Flag("--wm-batch-size", ENCODER),
+            "lr": Flag("--wm-lr", ENCODER),
+            "seed": Flag("--seed", ENCODER),
+        },
+    )
+    device: str = _option("cpu", Flag("--device", ENCODER, "Torch device (cpu, cuda, cuda:1, auto)."))
+    output_repo_id: str | None = _option(
+        None, Flag("--output-repo-id", OUTPUT, "Repo id of the new dataset. Default <repo-id>_sbr.")
+    )
+    output_root: str | None = _option(
+        None,
+        Flag("--output-root", OUTPUT, "Folder of the new dataset. Default <root>_sbr, or the LeRobot cache."),
+    )
+    force: bool = _option(False, Flag("--force", OUTPUT, "Replace an existing output folder."))
+    dry_run: bool = _option(
+        False, Flag("--dry-run", OUTPUT, "Print what each --delta retrieves; write nothing.")
+    )
+    push_to_hub: bool = _option(False, Flag("--push-to-hub", OUTPUT, "Upload the new dataset to the hub."))
+    progress: bool = _option(True, Flag("--no-progress", OUTPUT, "Hide progress bars.", negate=True))
+
+    def search_config(self, delta: float) -> SearchConfig:
+        """The backward search's config for one δ (validated)."""
+        config = SearchConfig(delta=delta, k=self.k, gamma=self.gamma, mode=self.search, device=self.device)
+        config.validate()
+        return config
+
+    def ilid_config(self) -> IlidConfig:
+        """The ILID baseline's config (validated)."""
+        config = IlidConfig(
+            k=self.k, gamma=self.gamma, threshold=self.ilid_threshold, seed=self.world_model.seed
+        )
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        """Checks every option before any data is read.
+
+        Raises:
+            SBRError: An option out of range or options that do not go together; the engine configs raise
+                ``ParameterError``, which names their parameter (:data:`PARAMETER_FLAGS` maps it to a flag).
+        """
+        if not self.deltas:
+            raise SBRError("Give at least one --delta.")
+        if self.method not in METHODS:
+            raise SBRError(f"Unknown --method {self.method!r}; choose sbr or ilid.")
+        if len(self.deltas) > 1 and not self.dry_run:
+            raise SBRError(
+                f"Several --delta values ({self.deltas}) are only allowed with --dry-run; pick one to write."
+            )
+        for delta in self.deltas:
+            self.search_config(delta)
+        if self.method == "ilid":
+            self.ilid_config()
+        elif self.encoder not in ENCODER_MODES:
+            raise SBRError(f"Unknown --encoder {self.encoder!r}; choose one of {', '.join(ENCODER_MODES)}.")
+        self.world_model.validate()
+        if self.context_before < 0 or self.context_after < 0:
+            raise SBRError("--context-before and --context-after must be >= 0.")
+        if self.expert_root and not self.expert_repo_id:
+            raise SBRError("--expert-root needs --expert-repo-id (the expert dataset's repo id).")
+        rules = [self.expert_episodes, self.expert_task, self.expert_repo_id, self.expert_success_key]
+        if sum(r is not None for r in rules) != 1:
+            raise SBRError(
+                "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
+                "--expert-repo-id or --expert-success-key."
+            )
+
+
+@dataclass(frozen=True)
+class _FlagOption:
+    """One flag and the option it sets: ``path`` is the field, or the nested config's field and its field."""
+
+    flag: Flag
+    path: tuple[str, ...]
+    type: Any
+
+    @property
+    def parameter(self) -> str:
+        """The config field the flag sets (the engine's name for it)."""
+        return self.flag.parameter or self.path[-1]
+
+
+def _flag_options() -> tuple[_FlagOption, ...]:
+    """Every flag of :class:`RetrieveOptions`, in field order."""
+    options = []
+    hints = typing.get_type_hints(RetrieveOptions)
+    for f in fields(RetrieveOptions):
+        if "flag" in f.metadata:
+            options.append(_FlagOption(f.metadata["flag"], (f.name,), hints[f.name]))
+        for name, flag in f.metadata.get("flags", {}).items():
+            options.append(_FlagOption(flag, (f.name, name), typing.get_type_hints(hints[f.name])[name]))
+    return tuple(options)
+
+
+FLAG_OPTIONS = _flag_options()
+DESTS = {o.flag.dest for o in FLAG_OPTIONS}
+# Engine-config parameter -> the flag that sets it, e.g. "mode" -> "--search", "steps" -> "--wm-steps".
+PARAMETER_FLAGS: dict[str, str] = {o.parameter: o.flag.name for o in FLAG_OPTIONS if not o.flag.negate}
+
+
+def _value_type(hint: Any) -> tuple[Any, bool]:
+    """The element type of a field's type and whether it is a list (``list[float] | None``: float, True)."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and len(args) == 1:
+        hint = args[0]
+    if typing.get_origin(hint) is list:
+        return typing.get_args(hint)[0], True
+    return hint, False
+
+
+def add_option_flags(parser: argparse.ArgumentParser) -> None:
+    """Adds every option's flag to ``parser``, in its ``--help`` group.
+
+    Flags default to ``argparse.SUPPRESS``: a parsed namespace holds only the flags given, so that they win
+    over a ``--config`` file and the defaults of :class:`RetrieveOptions` (see :func:`options_from_flags`).
+    """
+    groups = {}
+    for option in FLAG_OPTIONS:
+        flag = option.flag
+        if flag.group not in groups:
+            groups[flag.group] = parser.add_argument_group(flag.group)
+        kwargs: dict[str, Any] = {"help": flag.help, "default": argparse.SUPPRESS}
+        item, is_list = _value_type(option.type)
+        if item is bool:
+            kwargs["action"] = "store_true"
+        else:
+            kwargs["choices"] = flag.choices
+            kwargs["nargs"] = "+" if is_list else None
+            kwargs["type"] = None if item is str else item
+        groups[flag.group].add_argument(flag.name, **kwargs)
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The flag values of a ``--config`` JSON file, keyed by dest (flag names with '_' for '-').
+
+    Raises:
+        SBRError: The file cannot be read, is not a JSON object, or has a key that is no flag's.
+    """
+    path = Path(path)
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SBRError(f"Cannot read --config {path}: {e}.") from e
+    if not isinstance(values, dict):
+        raise SBRError(f'--config {path} must hold a JSON object of flag values, like {{"delta": 0.9}}.')
+    for key in values:
+        if key not in DESTS:
+            raise SBRError(f"--config {path}: unknown key {key!r}; keys are flag names with '_' for '-'.")
+    return values
+
+
+def options_from_flags(values: dict[str, Any]) -> RetrieveOptions:
+    """The options that flag values (by dest) give; options without a value keep their default.
+
+    The device is resolved here (``auto`` picks one), and the camera features use that device and the
+    progress setting of the whole run.
+
+    Raises:
+        SBRError: No repo id, or a device that is not there; ``ParameterError`` from the world-model config.
+    """
+    if not values.get("repo_id"):
+        raise SBRError("--repo-id is required (on the command line or in --config).")
+    device = resolve_device(values.get("device", "cpu"))
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for option in FLAG_OPTIONS:
+        if option.flag.dest not in values:
+            continue
+        value = values[option.flag.dest]
+        item, is_list = _value_type(option.type)
+        if is_list and not isinstance(value, list):  # {"delta": 0.9} in a --config file
+            value = [item(value)]
+        if option.flag.negate:
+            value = not value
+        if len(option.path) == 1:
+            top[option.path[0]] = value
+        else:
+            nested.setdefault(option.path[0], {})[option.path[1]] = value
+    progress = top.get("progress", True)
+    return RetrieveOptions(
+        **top | {"device": device},
+        world_model=WorldModelConfig(**nested.get("world_model", {})),
+        image=ImageFeatureOptions(**nested.get("image", {}), device=device, progress=progress),
+    )
+
+
+def resolve_device(device: str) -> str:
+    """The torch device to run on, with LeRobot's device helpers: ``auto`` picks an accelerator when
+    there is one (else cpu); any other device must be available.
+
+    Raises:
+        SBRError: The device is not available or not a torch device.
+    """
+    from lerobot.utils.device_utils import auto_select_torch_device, get_safe_torch_device
+
+    if device == "auto":
+        return str(auto_select_torch_device())
+    try:
+        return str(get_safe_torch_device(device))
+    except (ValueError, RuntimeError) as e:  # not available / not a device name
+        if device.startswith("cuda"):
+            raise SBRError(
+                f"--device {device} asked for CUDA, but torch sees no GPU; use --device cpu."
+            ) from e
+        raise SBRError(f"--device {device} cannot be used ({e}); use --device cpu or auto.") from e
