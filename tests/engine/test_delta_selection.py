@@ -1,0 +1,95 @@
+"""`--delta auto`: the label-free criteria that turn the data into a δ."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lerobot_sbr.engine.delta_selection import (
+    MAX_DELTA,
+    AutoDeltaConfig,
+    choose_by_expert_spread,
+    choose_by_holdout,
+    delta_for_radius,
+    expert_spread_radius,
+    weighted_ridge,
+)
+from lerobot_sbr.engine.search import SearchConfig, backward_search
+from lerobot_sbr.errors import ParameterError, SBRError
+
+
+def col(values):
+    return np.asarray(values, dtype=float)[:, None]
+
+
+def test_expert_spread_is_the_distance_to_other_expert_episodes():
+    # Episode 0 at 0 and 0.1, episode 1 at 1: within-episode neighbours do not count.
+    z, ep = col([0.0, 0.1, 1.0]), np.array([0, 0, 1])
+    assert expert_spread_radius(z, ep, 0.5) == pytest.approx(0.9)
+    assert expert_spread_radius(z, ep, 0.01) == pytest.approx(0.9, abs=0.02)
+    with pytest.raises(SBRError, match="two expert episodes"):
+        expert_spread_radius(z, np.zeros(3, int), 0.5)
+
+
+def test_delta_for_radius_inverts_the_radius_and_clips():
+    assert delta_for_radius(1.0, 0.5, 4.0) == pytest.approx(3 / 3.5)
+    assert delta_for_radius(0.1, 0.5, 4.0) == MAX_DELTA  # tighter than every imperfect frame
+    assert delta_for_radius(9.0, 0.5, 4.0) == 0.0
+
+
+def test_expert_spread_choice_reaches_frames_as_close_as_experts_are_to_each_other():
+    experts, expert_ep = col([0.0, 1.0]), np.array([0, 1])  # spread 1
+    chain = col([5, 4, 3, 2.2, 1.5, 0.5])  # nearest-expert distances 4, 3, 2, 1.2, 0.5, 0.5
+    choice = choose_by_expert_spread(experts, expert_ep, chain, AutoDeltaConfig(quantile=0.5))
+    assert choice.criterion == "expert_spread"
+    assert choice.delta == pytest.approx(3 / 3.5)
+    assert choice.radius == pytest.approx(1.0)
+    result = backward_search(experts, chain, np.zeros(6, int), SearchConfig(delta=choice.delta, k=1))
+    assert result.expert_like.tolist() == [False] * 4 + [True, True]
+    assert set(choice.scores) == set(AutoDeltaConfig().candidates)
+
+
+def test_weighted_ridge_recovers_a_linear_map_and_ignores_weight_zero_rows():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 3))
+    y = x @ np.array([[1.0, 0], [2, 1], [0, -1]]) + 0.5
+    y_bad = y.copy()
+    y_bad[:10] = 100.0
+    w = np.r_[np.zeros(10), np.ones(40)]
+    coef = weighted_ridge(x, y_bad, w, ridge=1e-9)
+    pred = np.c_[x, np.ones(50)] @ coef
+    np.testing.assert_allclose(pred[10:], y[10:], atol=1e-5)
+
+
+def _line_task(seed: int = 0):
+    """Experts move +x toward 10; a good imperfect episode does the same from further away, a bad one
+    moves the wrong way with the same states."""
+    rng = np.random.default_rng(seed)
+    expert_states = [np.c_[np.linspace(5, 10, 20), rng.normal(0, 0.05, 20)] for _ in range(4)]
+    good = np.c_[np.linspace(0, 5, 20), rng.normal(0, 0.05, 20)]
+    bad = np.c_[np.linspace(5, 0, 20), rng.normal(0, 0.05, 20)]
+    z_e = np.concatenate(expert_states)
+    z_o = np.concatenate([good, bad])
+    a_e = np.ones((len(z_e), 1))
+    a_o = np.r_[np.ones((20, 1)), -np.ones((20, 1))]
+    return z_e, z_o, a_e, a_o, np.repeat(np.arange(4), 20), np.repeat([10, 11], 20)
+
+
+def test_holdout_scores_every_candidate_and_keeps_the_best():
+    z_e, z_o, a_e, a_o, ep_e, ep_o = _line_task()
+    config = AutoDeltaConfig(criterion="holdout", candidates=(0.5, 0.9, 0.99))
+    choice = choose_by_holdout((z_e, z_o), (z_e, z_o), (a_e, a_o), (ep_e, ep_o), SearchConfig(k=5), config)
+    assert set(choice.scores) == {0.5, 0.9, 0.99}
+    assert choice.scores[choice.delta] == min(choice.scores.values())
+    assert 1 <= len(choice.details["held_out_episodes"]) < 4
+    again = choose_by_holdout((z_e, z_o), (z_e, z_o), (a_e, a_o), (ep_e, ep_o), SearchConfig(k=5), config)
+    assert again.delta == choice.delta and again.details == choice.details
+
+
+@pytest.mark.parametrize(
+    "overrides", [{"criterion": "x"}, {"quantile": 1.0}, {"candidates": (1.0,)}, {"holdout_fraction": 0}]
+)
+def test_bad_auto_delta_config_names_the_parameter(overrides):
+    with pytest.raises(ParameterError) as info:
+        AutoDeltaConfig(**overrides)
+    assert info.value.parameter == next(iter(overrides))
