@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import shutil
+import signal
 import sys
+import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
@@ -26,7 +33,7 @@ NOISY_LOGGERS = ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec")
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `lerobot-sbr`."""
     parser = argparse.ArgumentParser(
-        prog="lerobot-sbr", description="State-based behavior retrieval for LeRobot."
+        prog="lerobot-sbr", description="State-based behavior retrieval for LeRobot.", allow_abbrev=False
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="Debug logging.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -35,8 +42,91 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that the same cleanup runs (staging folders removed)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Turns SIGTERM into :class:`Terminated` while a command runs (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextmanager
+def _private_datasets_cache() -> Iterator[None]:
+    """Points the `datasets` cache at a temporary folder for the run and removes it after.
+
+    LeRobot loads local parquet files with ``datasets.Dataset.from_parquet``, which writes an Arrow copy
+    of them under ``~/.cache/huggingface/datasets`` on every run (and never removes it).
+    """
+    import datasets.config
+
+    previous = datasets.config.HF_DATASETS_CACHE
+    folder = tempfile.mkdtemp(prefix="lerobot-sbr-datasets-")
+    datasets.config.HF_DATASETS_CACHE = Path(folder)
+    try:
+        yield
+    finally:
+        datasets.config.HF_DATASETS_CACHE = previous
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def _quiet_progress(quiet: bool) -> Iterator[None]:
+    """``--no-progress``: also hides the `datasets` progress bars ("Map:") and FFmpeg's messages (such as
+    "moov atom not found") while the command runs.
+
+    LeRobot's ``SuppressProgressBars`` turns the `datasets` bars back on when it exits, so its
+    ``enable_progress_bar`` is a no-op meanwhile.
+    """
+    if not quiet:
+        yield
+        return
+    import datasets.utils.logging as datasets_logging
+
+    was_disabled = datasets_logging.is_progress_bar_enabled() is False
+    enable = datasets_logging.enable_progress_bar
+    datasets_logging.disable_progress_bar()
+    datasets_logging.enable_progress_bar = lambda: None
+    av_logging, av_level = _quiet_ffmpeg()
+    try:
+        yield
+    finally:
+        datasets_logging.enable_progress_bar = enable
+        if not was_disabled:
+            enable()
+        if av_logging is not None:
+            av_logging.set_level(av_level)
+
+
+def _quiet_ffmpeg():
+    """Silences PyAV's FFmpeg log; returns the module and the previous level (None, None without PyAV)."""
+    try:
+        import av.logging as av_logging
+    except ImportError:
+        return None, None
+    previous = av_logging.get_level()
+    av_logging.set_level(av_logging.PANIC)
+    return av_logging, previous
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `lerobot-sbr` console script."""
+    """Entry point of the `lerobot-sbr` console script.
+
+    Returns:
+        0; 2 for bad input (one message on stderr); 130 on Ctrl-C, 143 on SIGTERM (staging removed).
+    """
     args = build_parser().parse_args(argv)
     os.environ.setdefault(
         "SVT_LOG", "1"
@@ -48,10 +138,20 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger(noisy).setLevel(logging.DEBUG if args.verbose else logging.WARNING)
     _, run = COMMANDS[args.command]
     try:
-        return run(args)
+        with (
+            _sigterm_as_interrupt(),
+            _private_datasets_cache(),
+            _quiet_progress(getattr(args, "no_progress", False)),
+        ):
+            return run(args)
     except SBRError as e:
         print(f"lerobot-sbr {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        what = "terminated" if isinstance(e, Terminated) else "interrupted"
+        done = "; nothing written" if args.command == "retrieve" else ""
+        print(f"lerobot-sbr {args.command}: {what}{done}.", file=sys.stderr)
+        return 128 + (signal.SIGTERM if isinstance(e, Terminated) else signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.errors import SBRError
+
 logger = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
@@ -47,6 +49,24 @@ class FeatureCache:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        if self.root.exists() and not self.root.is_dir():
+            raise SBRError(
+                f"The feature cache folder {self.root} (--cache-dir) is a file; pass a folder, or drop "
+                "--cache-dir to use the default."
+            )
+        self.remove_orphans()
+
+    def remove_orphans(self) -> None:
+        """Removes the ``*.tmp-<pid>`` files of saves whose process is gone (killed mid-write)."""
+        from lerobot_sbr.datasets.staging import process_alive
+
+        if not self.root.is_dir():
+            return
+        for path in self.root.glob("*.tmp-*"):
+            pid = path.name.rsplit(".tmp-", 1)[-1]
+            if pid.isdigit() and int(pid) != os.getpid() and not process_alive(int(pid)):
+                logger.info("Removing %s, left by a run killed while writing the feature cache.", path)
+                path.unlink(missing_ok=True)
 
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.root / f"{key}.npy", self.root / f"{key}.json"
@@ -75,22 +95,38 @@ class FeatureCache:
 
     def save(self, fields: dict, array: np.ndarray) -> Path:
         """Writes ``array`` atomically under ``fields``; returns the data path."""
-        self.root.mkdir(parents=True, exist_ok=True)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SBRError(
+                f"Cannot create the feature cache folder {self.root} ({os.strerror(e.errno or 0) or e}); "
+                "pass a writable --cache-dir."
+            ) from e
         data_path, meta_path = self._paths(cache_key(fields))
         suffix = f".tmp-{os.getpid()}"
         tmp_data = data_path.with_name(data_path.name + suffix)
         tmp_meta = meta_path.with_name(meta_path.name + suffix)
-        with open(tmp_data, "wb") as f:
-            np.save(f, array, allow_pickle=False)
-            f.flush()
-            os.fsync(f.fileno())
         meta = {
             "fields": fields,
             "shape": list(array.shape),
             "dtype": str(array.dtype),
             "sha256": _array_digest(array),
         }
-        tmp_meta.write_text(json.dumps(meta, indent=1, default=str))
-        os.replace(tmp_data, data_path)
-        os.replace(tmp_meta, meta_path)
+        try:
+            with open(tmp_data, "wb") as f:
+                np.save(f, array, allow_pickle=False)
+                f.flush()
+                os.fsync(f.fileno())
+            tmp_meta.write_text(json.dumps(meta, indent=1, default=str))
+            os.replace(tmp_data, data_path)
+            os.replace(tmp_meta, meta_path)
+        except BaseException as e:
+            tmp_data.unlink(missing_ok=True)
+            tmp_meta.unlink(missing_ok=True)
+            if isinstance(e, OSError):
+                raise SBRError(
+                    f"Cannot write the feature cache entry {data_path} ({e}); pass a writable --cache-dir "
+                    "with free space."
+                ) from e
+            raise
         return data_path

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,14 +74,232 @@ def _check_codebase_version(root: Path, flag: str = "--root") -> None:
         raise SBRError(
             f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as {flag}."
         )
+    info = read_json_file(info_path)
     try:
-        version = json.loads(info_path.read_text())["codebase_version"]
-    except (json.JSONDecodeError, KeyError) as e:
-        raise SBRError(f"{info_path} is corrupt ({e}); re-download or restore the dataset.") from e
+        version = info["codebase_version"]
+    except (KeyError, TypeError) as e:
+        raise SBRError(f"{info_path} is corrupt (no codebase_version); re-download or restore it.") from e
     if not str(version).startswith("v3"):
         raise SBRError(
             f"{root} is a LeRobotDataset {version}; lerobot-sbr reads format v3 only. Convert it with "
             "`python -m lerobot.scripts.convert_dataset_v21_to_v30 --repo-id=...` first."
+        )
+
+
+def _unreadable(path: Path, e: OSError) -> SBRError:
+    """The error for a dataset file that exists but cannot be opened (a permission problem is not corrupt)."""
+    if isinstance(e, PermissionError):
+        return SBRError(
+            f"Dataset file {path} cannot be read: permission denied. Fix its permissions "
+            f"(e.g. chmod u+r {path}) or run as its owner."
+        )
+    return SBRError(f"Dataset file {path} cannot be read ({e}); restore or re-download the dataset.")
+
+
+def read_json_file(path: Path):
+    """A dataset's JSON file, with errors naming it (unreadable, permission, corrupt)."""
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise _unreadable(path, e) from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SBRError(f"Dataset file {path} is corrupt ({e}); re-download or restore the dataset.") from e
+
+
+def _read_parquet(path: Path, columns: list[str] | None = None):
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path, columns=columns)
+    except OSError as e:
+        if isinstance(e, PermissionError) or not os.access(path, os.R_OK):
+            raise _unreadable(path, PermissionError(str(e))) from e
+        raise SBRError(f"Dataset file {path} is corrupt ({e}); restore or re-download the dataset.") from e
+    except Exception as e:  # ArrowInvalid and friends
+        raise SBRError(
+            f"Dataset file {path} is corrupt ({type(e).__name__}: {e}); restore or re-download the dataset."
+        ) from e
+
+
+def _require(path: Path, what: str, flag: str) -> None:
+    if not path.exists():
+        raise SBRError(
+            f"{path} is missing ({what}); the dataset folder given as {flag} is incomplete. Restore the "
+            "file (or re-download the dataset)."
+        )
+    if not os.access(path, os.R_OK):
+        raise _unreadable(path, PermissionError())
+
+
+_NUMERIC_DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool")
+
+
+def _check_info(info: dict, info_path: Path) -> None:
+    """The info.json fields the loader needs, of the right type."""
+    for key, kind in (("fps", (int, float)), ("features", dict), ("data_path", str)):
+        value = info.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise SBRError(
+                f"{info_path}: {key!r} is {value!r}, not a {'number' if key == 'fps' else kind.__name__}; "
+                "fix the file or restore the dataset."
+            )
+
+
+def _check_data_columns(path: Path, table, features: dict, info_path: Path) -> None:
+    """Each numeric feature of info.json is a numeric column of ``table`` (read from ``path``) with the
+    width info.json says."""
+    import pyarrow as pa
+
+    schema = table.schema
+    for key, ft in features.items():
+        if ft.get("dtype") not in _NUMERIC_DTYPES:
+            continue
+        if key not in schema.names:
+            raise SBRError(f"Data file {path} has no column {key!r}, which {info_path} lists as a feature.")
+        arrow_type = schema.field(key).type
+        base = (
+            arrow_type.value_type
+            if pa.types.is_list(arrow_type) or pa.types.is_fixed_size_list(arrow_type)
+            else arrow_type
+        )
+        if not (pa.types.is_integer(base) or pa.types.is_floating(base) or pa.types.is_boolean(base)):
+            raise SBRError(
+                f"Column {key!r} of {path} holds {arrow_type}, but {info_path} says {ft['dtype']}; the data "
+                "file does not match its metadata. Restore the dataset or fix the column."
+            )
+        width = int(np.prod(ft.get("shape") or [1]))
+        if pa.types.is_fixed_size_list(arrow_type) and arrow_type.list_size != width:
+            raise SBRError(
+                f"Column {key!r} of {path} has width {arrow_type.list_size}, but {info_path} says shape "
+                f"{ft.get('shape')}. Restore the dataset or fix info.json."
+            )
+
+
+def _check_widths(path: Path, table, features: dict) -> None:
+    """The per-row width of each list column agrees with info.json (variable-size lists)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    for key, ft in features.items():
+        if key not in table.column_names or ft.get("dtype") not in _NUMERIC_DTYPES:
+            continue
+        column = table.column(key)
+        if not pa.types.is_list(column.type) and not pa.types.is_large_list(column.type):
+            continue
+        width = int(np.prod(ft.get("shape") or [1]))
+        lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+        if len(lengths) and (lengths != width).any():
+            raise SBRError(
+                f"Column {key!r} of {path} has rows of width {sorted(set(lengths.tolist()))[:5]}, but "
+                f"meta/info.json says shape {ft.get('shape')}. Restore the dataset or fix info.json."
+            )
+
+
+def check_local_layout(root: Path, flag: str = "--root") -> None:
+    """Checks a local dataset's files before LeRobot opens it, so a missing or damaged file is named
+    (LeRobot would fall back to the hub, which offline reads as "offline mode is enabled").
+
+    Checked: meta/info.json (fps, features, data_path), meta/stats.json (JSON, when present),
+    meta/tasks.parquet, meta/episodes/*, data/* (columns and widths against info.json), and the data and
+    video files each episode of meta/episodes points to.
+
+    Raises:
+        SBRError: Naming the missing, unreadable or inconsistent file and the fix.
+    """
+    info_path = root / "meta" / "info.json"
+    info = read_json_file(info_path)
+    _check_info(info, info_path)
+    stats_path = root / "meta" / "stats.json"
+    if stats_path.exists():
+        read_json_file(stats_path)
+    _require(root / "meta" / "tasks.parquet", "the task list", flag)
+    _require(root / "meta" / "episodes", "the episode metadata", flag)
+    episode_files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
+    if not episode_files:
+        raise SBRError(f"{root / 'meta' / 'episodes'} holds no parquet file; restore the episode metadata.")
+    _require(root / "data", "the frames", flag)
+    stored: set[int] = set()
+    for path in sorted((root / "data").glob("*/*.parquet")):
+        table = _read_parquet(path)
+        _check_data_columns(path, table, info["features"], info_path)
+        _check_widths(path, table, info["features"])
+        if "episode_index" in table.column_names:
+            stored.update(int(e) for e in pa_unique(table.column("episode_index")))
+    listed: set[int] = set()
+    for path in episode_files:
+        episodes = _read_parquet(path).to_pylist()
+        listed.update(int(ep["episode_index"]) for ep in episodes if "episode_index" in ep)
+        _check_episode_files(root, episodes, info, flag)
+    if stored - listed:
+        raise SBRError(
+            f"{root / 'data'} holds episode(s) {sorted(stored - listed)[:10]} that "
+            f"{root / 'meta' / 'episodes'} does not list; the metadata is incomplete. Restore "
+            "meta/episodes or re-record the dataset."
+        )
+
+
+def pa_unique(column) -> list:
+    """The distinct values of a pyarrow column."""
+    import pyarrow.compute as pc
+
+    return pc.unique(column).to_pylist()
+
+
+def _check_episode_files(root: Path, episodes: list[dict], info: dict, flag: str) -> None:
+    """The data file and the video files each episode of meta/episodes names exist."""
+    videos = [k for k, ft in info["features"].items() if ft.get("dtype") == "video"]
+    checked: set[Path] = set()
+    for ep in episodes:
+        try:
+            data = root / info["data_path"].format(
+                chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"]
+            )
+        except (KeyError, IndexError, ValueError) as e:
+            raise SBRError(f"{root}/meta/episodes lacks {e} for episode {ep.get('episode_index')}.") from e
+        _require(data, f"the frames of episode {ep.get('episode_index')}", flag)
+        for key in videos:
+            chunk, file = ep.get(f"videos/{key}/chunk_index"), ep.get(f"videos/{key}/file_index")
+            if chunk is None or file is None or not info.get("video_path"):
+                continue
+            video = root / info["video_path"].format(video_key=key, chunk_index=chunk, file_index=file)
+            if video not in checked:
+                _require(video, f"camera {key} of episode {ep.get('episode_index')}", flag)
+                check_mp4_boxes(video)
+                checked.add(video)
+
+
+def check_mp4_boxes(path: Path) -> None:
+    """Checks the top-level boxes of an MP4 file: they must tile the file and include ``moov`` (a file cut
+    short loses its end, and FFmpeg then only says "moov atom not found").
+
+    Raises:
+        SBRError: Naming the file, when it is truncated or has no ``moov`` box.
+    """
+    size = path.stat().st_size
+    types, offset = [], 0
+    try:
+        with open(path, "rb") as f:
+            while offset < size:
+                f.seek(offset)
+                header = f.read(16)
+                if len(header) < 8:
+                    break
+                box_size, box_type = int.from_bytes(header[:4], "big"), header[4:8]
+                if box_size == 1 and len(header) == 16:
+                    box_size = int.from_bytes(header[8:16], "big")
+                elif box_size == 0:
+                    box_size = size - offset
+                if box_size < 8 or offset + box_size > size:
+                    break
+                types.append(box_type)
+                offset += box_size
+    except OSError as e:
+        raise _unreadable(path, e) from e
+    if offset != size or b"moov" not in types:
+        raise SBRError(
+            f"Video file {path} is corrupt (truncated at byte {offset} of {size}, or no 'moov' box), so a "
+            "decoder could not decode it. Restore or re-download the dataset (or re-record the affected "
+            "episodes)."
         )
 
 
@@ -114,6 +333,7 @@ def load_lerobot_dataset(
         if not root.exists():
             raise SBRError(f"Dataset folder {root} does not exist; check {flag} (or drop it to use the hub).")
         _check_codebase_version(root, flag)
+        check_local_layout(root, flag)
     try:
         dataset = LeRobotDataset(repo_id, root=root, revision=revision)
     except SBRError:
@@ -125,7 +345,13 @@ def load_lerobot_dataset(
                 f"Dataset file {corrupt[0]} is corrupt ({corrupt[1]}). Restore or re-download the dataset "
                 "(or re-record the affected episodes)."
             ) from e
-        where = f"folder {root}" if root else f"the hub repo {repo_id}"
+        if root is not None:
+            raise SBRError(
+                f"LeRobot could not open the local dataset at {root} ({type(e).__name__}: {e}); a file it "
+                f"needs is missing, unreadable or inconsistent. Check the folder given as {flag}, or restore "
+                "the dataset."
+            ) from e
+        where = f"the hub repo {repo_id}"
         raise SBRError(
             f"Could not load the LeRobotDataset from {where}: {type(e).__name__}: {e}. "
             f"Check the repo id and {flag}; offline, pass the local dataset folder with {flag}."
@@ -178,13 +404,62 @@ def read_source(dataset) -> SourceData:
     for ep, row, count in zip(uniq.tolist(), first.tolist(), counts.tolist(), strict=True):
         lengths[ep] = count
         starts[ep] = row
+    check_episode_metadata(dataset, lengths, starts)
+    check_task_indices(dataset, _column(hf, "task_index", n)[:, 0].astype(np.int64))
     tasks = {int(ep["episode_index"]): list(ep["tasks"]) for ep in dataset.meta.episodes}
     source = SourceData(
         dataset, Path(dataset.root), episode_index, frame_index, blocks, actions, lengths, tasks, starts
     )
     for name, values in source.blocks + [("action", actions)]:
-        check_finite(name, values, episode_index, frame_index)
+        try:
+            check_finite(name, values, episode_index, frame_index)
+        except SBRError as e:
+            raise SBRError(f"Dataset {dataset.repo_id} at {dataset.root}: {e}") from e
     return source
+
+
+def check_episode_metadata(dataset, lengths: dict[int, int], starts: dict[int, int]) -> None:
+    """Checks that meta/episodes agrees with the stored frames: the same episodes, and for each its
+    ``length``, ``dataset_from_index`` and ``dataset_to_index`` (the rows it spans).
+
+    Raises:
+        SBRError: Naming the episode, what meta/episodes says and what the data holds.
+    """
+    where = f"Dataset {dataset.repo_id} at {dataset.root}"
+    listed = {int(ep["episode_index"]): ep for ep in dataset.meta.episodes}
+    unlisted = sorted(set(lengths) - set(listed))
+    if unlisted:
+        raise SBRError(
+            f"{where}: the data holds episode(s) {unlisted[:10]} that meta/episodes does not list; the "
+            "metadata is incomplete. Restore meta/episodes or re-record the dataset."
+        )
+    for ep in sorted(lengths):
+        meta = listed[ep]
+        stored = {
+            "length": lengths[ep],
+            "dataset_from_index": starts[ep],
+            "dataset_to_index": starts[ep] + lengths[ep],
+        }
+        for key, value in stored.items():
+            if key in meta and meta[key] is not None and int(meta[key]) != value:
+                raise SBRError(
+                    f"{where}: meta/episodes says episode {ep} has {key} {int(meta[key])}, but the data "
+                    f"holds {value} ({lengths[ep]} frames from row {starts[ep]}). The metadata does not "
+                    "match the data; restore the dataset or re-record the episode."
+                )
+
+
+def check_task_indices(dataset, task_index: np.ndarray) -> None:
+    """Every frame's ``task_index`` has a task in meta/tasks.parquet."""
+    tasks = dataset.meta.tasks
+    known = {int(i) for i in tasks["task_index"]} if tasks is not None else set()
+    unknown = sorted(set(np.unique(task_index).tolist()) - known)
+    if unknown:
+        raise SBRError(
+            f"Dataset {dataset.repo_id} at {dataset.root}: frames have task_index {unknown[:10]}, which "
+            f"meta/tasks.parquet does not list (it has {sorted(known)[:10]}). Restore meta/tasks.parquet "
+            "or re-record the dataset."
+        )
 
 
 def parse_episode_list(text: str, available: set[int] | None = None) -> list[int]:
@@ -233,6 +508,12 @@ def select_expert_episodes(
             f"--expert-success-key {success_key!r} is not a feature of the dataset; it has "
             f"{sorted(k for k in features if k not in DEFAULT_KEYS)}."
         )
+    if not _is_boolean_feature(source, success_key):
+        raise SBRError(
+            f"--expert-success-key {success_key!r} is not a per-frame boolean feature (dtype "
+            f"{features[success_key].get('dtype')}, shape {list(features[success_key].get('shape', []))}); "
+            f"the dataset's boolean features are {_boolean_features(source) or 'none'}."
+        )
     n = len(source.episode_index)
     values = _column(source.dataset.hf_dataset, success_key, n)[:, 0]
     selected = []
@@ -246,6 +527,23 @@ def select_expert_episodes(
             "the experts with --expert-episodes or --expert-task instead."
         )
     return selected
+
+
+def _is_boolean_feature(source: SourceData, key: str) -> bool:
+    """Whether ``key`` is one value per frame that is a bool, or an integer that is only ever 0 or 1."""
+    ft = source.dataset.meta.features[key]
+    if int(np.prod(ft.get("shape") or [1])) != 1 or key in DEFAULT_KEYS:
+        return False
+    if ft.get("dtype") == "bool":
+        return True
+    if ft.get("dtype") not in ("int8", "int16", "int32", "int64", "uint8"):
+        return False
+    values = _column(source.dataset.hf_dataset, key, len(source.episode_index))
+    return bool(np.isin(values, (0, 1)).all())
+
+
+def _boolean_features(source: SourceData) -> list[str]:
+    return sorted(k for k in source.dataset.meta.features if _is_boolean_feature(source, k))
 
 
 def _user_features(features: dict) -> dict:

@@ -1,4 +1,4 @@
-"""The files `lerobot-sbr retrieve` writes beside its output dataset, and the dataset card text.
+"""The files `lerobot-sbr retrieve` writes beside its output dataset (the card: ``dataset_card``).
 
 One owner for the on-disk format, as ``LeRobotDatasetMetadata`` owns ``meta/``:
 
@@ -13,7 +13,9 @@ Both are dataclasses with ``save``/``load``; both also read like the JSON object
 from __future__ import annotations
 
 import json
+import struct
 import zipfile
+import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -22,6 +24,9 @@ from typing import Any
 import numpy as np
 
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
+
+# The card text moved to lerobot_sbr.datasets.dataset_card; re-exported for existing imports.
+from lerobot_sbr.datasets.dataset_card import card_description  # noqa: F401
 from lerobot_sbr.errors import SBRError
 
 MAIN_SOURCE = 0  # rows of the source dataset (``source`` column of the arrays)
@@ -127,7 +132,9 @@ class RetrievalReport(_FieldMapping):
         path = Path(folder) / REPORT_NAME
         try:
             values = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
+        except PermissionError as e:
+            raise SBRError(f"{path} cannot be read: permission denied; fix its permissions.") from e
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
             raise SBRError(f"{path} cannot be read ({e}); re-run `lerobot-sbr retrieve`.") from e
         if not isinstance(values, dict):
             raise SBRError(
@@ -227,7 +234,17 @@ class RetrievalArrays(_FieldMapping):
         try:
             with np.load(path) as npz:
                 values = {k: npz[k] for k in npz.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        except PermissionError as e:
+            raise SBRError(f"{path} cannot be read: permission denied; fix its permissions.") from e
+        except (
+            OSError,
+            ValueError,
+            EOFError,
+            NotImplementedError,
+            struct.error,
+            zipfile.BadZipFile,
+            zlib.error,
+        ) as e:
             raise SBRError(f"{path} is damaged ({e}); re-run `lerobot-sbr retrieve` with --force.") from e
         missing = [k for k in cls.required() if k not in values]
         if missing:
@@ -241,26 +258,3 @@ class RetrievalArrays(_FieldMapping):
             if len(values[key]) != n:
                 raise SBRError(f"{path} is inconsistent ({key} has {len(values[key])} rows, latents {n}).")
         return cls(**{f.name: values[f.name] for f in fields(cls)})
-
-
-def card_description(report: Mapping) -> str:
-    """Markdown text of the dataset card: how the dataset was made."""
-    p = report["parameters"]
-    s = report["search"][str(p["delta"])]
-    n_exp, n_imp = len(report["expert_episodes"]), len(report["imperfect_episodes"])
-    out_repo = report.get("output", {}).get("repo_id")
-    return (
-        "This dataset was made by lerobot-sbr's state-based behavior retrieval (SBR) from "
-        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole, plus "
-        f"{len(report.get('segments', []))} segments retrieved from {n_imp} imperfect "
-        "episodes by a backward search through a learned world-model latent space.\n\n"
-        f"- Encoder: `{p['encoder']}`; search `{p['search']}` with δ={p['delta']}, K={p['k']}, "
-        f"γ={p['gamma']} (latent radius {s['radius']:.4g}); retrieved frames per step: "
-        f"{s['retrieved_per_step']}.\n"
-        f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
-        "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
-        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`.\n"
-        f"- Full parameters, counts and segments: `{REPORT_NAME}`.\n\n"
-        f"Train on it with `lerobot-train --dataset.repo_id={out_repo} --policy.type=baku_sbr` "
-        "(the `baku_sbr` policy reads `sbr.weight`)."
-    )

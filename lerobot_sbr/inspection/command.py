@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
+from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.latent_map import LATENT_MAPS, TSNE_MAX_POINTS
 
 
@@ -59,10 +62,29 @@ def add_inspect_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+def check_save_path(path: Path) -> None:
+    """Refuses an ``--save`` target that cannot become a recording file, before anything is loaded.
+
+    Raises:
+        SBRError: The path is a folder, or its folder is missing or not writable.
+    """
+    if path.is_dir():
+        raise SBRError(f"--save {path} is a folder; give a file name, e.g. {path / 'inspect.rrd'}.")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise SBRError(
+            f"--save {path}: the folder {folder} does not exist; create it or choose another path."
+        )
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise SBRError(f"--save {path}: the folder {folder} is not writable; choose another path.")
+
+
 def inspect_command(args: argparse.Namespace) -> int:
     """Runs `lerobot-sbr inspect` (raises ``SBRError`` for bad input; the CLI turns it into exit code 2)."""
     from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
 
+    if args.save:
+        check_save_path(Path(args.save))
     result = run_inspect(
         InspectOptions(
             target=args.dataset,

@@ -19,6 +19,7 @@ def add_retrieve_parser(sub) -> argparse.ArgumentParser:
     """Adds ``retrieve`` to the `lerobot-sbr` subparsers ``sub``; returns its parser."""
     p = sub.add_parser(
         "retrieve",
+        allow_abbrev=False,  # an abbreviation must not escape the --config precedence (add_option_flags)
         help="Retrieve useful segments of imperfect episodes and write a new LeRobotDataset.",
         description="State-based behavior retrieval: train a world model on all episodes, search backward "
         "from the expert states through the imperfect episodes, and write the expert episodes plus the "
@@ -26,8 +27,9 @@ def add_retrieve_parser(sub) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--config",
-        help="JSON file of defaults for these flags (keys like repo_id, delta, k); "
-        "flags given on the command line win.",
+        help="JSON or YAML (.yaml/.yml) file of defaults for these flags (keys like repo_id, delta, k; "
+        "values of the flag's type; relative paths are relative to the file's folder); flags given on the "
+        "command line win.",
     )
     add_option_flags(p)
     return p
@@ -59,5 +61,7 @@ def retrieve_command(args: argparse.Namespace) -> int:
         outcome = run_retrieve(options_from_args(args))
     except ParameterError as e:
         raise flag_error(e) from e
-    print("\n".join(summary_lines(outcome)))
+    print("\n".join(summary_lines(outcome)), flush=True)
+    if outcome.push_error:
+        raise SBRError(outcome.push_error)
     return 0

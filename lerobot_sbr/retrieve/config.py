@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import types
 import typing
 from dataclasses import MISSING, dataclass, field, fields
@@ -34,6 +35,13 @@ SEARCH = "search"
 CAMERAS = "camera features"
 ENCODER = "state encoder"
 OUTPUT = "output"
+
+SEED_MAX = 2**32 - 1  # numpy's seeds are 32-bit
+SCRATCH_SIZE_MIN, SCRATCH_SIZE_MAX = 8, 256  # 256: 196 KB per camera frame held in memory
+# --config keys that hold a folder or file: a relative path in the file is relative to the file's folder.
+PATH_KEYS = ("root", "expert_root", "output_root", "cache_dir")
+# --config keys that hold a local file or a hub repo id: resolved like PATH_KEYS only when the file exists.
+FILE_OR_REPO_KEYS = ("r3m_weights", "resnet_weights")
 
 
 @dataclass(frozen=True)
@@ -131,11 +139,11 @@ class RetrieveOptions:
         flag=Flag(
             "--delta",
             SEARCH,
-            "Threshold δ in [0, 1) on F; several values only with --dry-run. Default 0.95.",
+            "Threshold δ in [0, 1) on F; several values only with --dry-run.",
             parameter="delta",
         ),
     )
-    k: int = _option(10, Flag("--k", SEARCH, "Search steps K >= 1. Default 10."))
+    k: int = _option(10, Flag("--k", SEARCH, "Search steps K >= 1."))
     gamma: float = _option(0.9, Flag("--gamma", SEARCH, "Weight decay γ in (0, 1]: step k weighs γ^k."))
     search: str = _option(
         "trace",
@@ -185,7 +193,11 @@ class RetrieveOptions:
                 CAMERAS,
                 "ImageNet ResNet-18 state dict (default: torchvision's cache).",
             ),
-            "scratch_size": Flag("--scratch-size", CAMERAS, "Frame side for --image-features scratch."),
+            "scratch_size": Flag(
+                "--scratch-size",
+                CAMERAS,
+                f"Frame side for --image-features scratch, {SCRATCH_SIZE_MIN}-{SCRATCH_SIZE_MAX} pixels.",
+            ),
             "cache_dir": Flag(
                 "--cache-dir", CAMERAS, "Feature cache folder (default: under the LeRobot cache)."
             ),
@@ -203,14 +215,16 @@ class RetrieveOptions:
     world_model: WorldModelConfig = _nested(
         WorldModelConfig,
         {
-            "latent_dim": Flag("--latent-dim", ENCODER),
-            "hidden_dim": Flag("--hidden-dim", ENCODER),
+            "latent_dim": Flag("--latent-dim", ENCODER, "Latent size of the world model (and autoencoder)."),
+            "hidden_dim": Flag("--hidden-dim", ENCODER, "Hidden width of the world model's MLPs."),
             "horizon": Flag("--horizon", ENCODER, "Latent rollout steps H."),
             "lam": Flag("--lam", ENCODER, "Loss decay λ in (0, 1]."),
             "steps": Flag("--wm-steps", ENCODER, "World-model gradient steps."),
-            "batch_size": Flag("--wm-batch-size", ENCODER),
-            "lr": Flag("--wm-lr", ENCODER),
-            "seed": Flag("--seed", ENCODER),
+            "batch_size": Flag("--wm-batch-size", ENCODER, "World-model training windows per step."),
+            "lr": Flag("--wm-lr", ENCODER, "World-model learning rate (Adam), > 0."),
+            "seed": Flag(
+                "--seed", ENCODER, f"Random seed, 0-{SEED_MAX}: the same seed gives byte-identical outputs."
+            ),
         },
     )
     device: str = _option("cpu", Flag("--device", ENCODER, "Torch device (cpu, cuda, cuda:1, auto)."))
@@ -226,6 +240,10 @@ class RetrieveOptions:
         False, Flag("--dry-run", OUTPUT, "Print what each --delta retrieves; write nothing.")
     )
     push_to_hub: bool = _option(False, Flag("--push-to-hub", OUTPUT, "Upload the new dataset to the hub."))
+    private: bool = _option(False, Flag("--private", OUTPUT, "--push-to-hub: create a private hub repo."))
+    branch: str | None = _option(
+        None, Flag("--branch", OUTPUT, "--push-to-hub: the hub branch to push to (default: main).")
+    )
     progress: bool = _option(True, Flag("--no-progress", OUTPUT, "Hide progress bars.", negate=True))
 
     def search_config(self, delta: float) -> SearchConfig:
@@ -264,6 +282,7 @@ class RetrieveOptions:
         elif self.encoder not in ENCODER_MODES:
             raise SBRError(f"Unknown --encoder {self.encoder!r}; choose one of {', '.join(ENCODER_MODES)}.")
         self.world_model.validate()
+        self._validate_numbers()
         if self.context_before < 0 or self.context_after < 0:
             raise SBRError("--context-before and --context-after must be >= 0.")
         if self.expert_root and not self.expert_repo_id:
@@ -273,6 +292,45 @@ class RetrieveOptions:
             raise SBRError(
                 "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
                 "--expert-repo-id or --expert-success-key."
+            )
+        self._validate_expert_root()
+
+    def _validate_numbers(self) -> None:
+        """Checks what the engine configs do not: every number finite, the learning rate positive, the
+        seed and the scratch frame size in range (before anything is allocated)."""
+        for option in FLAG_OPTIONS:
+            value = option.get(self)
+            for v in value if isinstance(value, list) else [value]:
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise SBRError(f"{option.flag.name} must be a finite number, got {v}.")
+        if not self.world_model.lr > 0:
+            raise SBRError(f"--wm-lr must be > 0, got {self.world_model.lr}; the default is 0.001.")
+        if not 0 <= self.world_model.seed <= SEED_MAX:
+            raise SBRError(
+                f"--seed must be in 0-{SEED_MAX} (numpy seeds are 32-bit), got {self.world_model.seed}."
+            )
+        size = self.image.scratch_size
+        if not SCRATCH_SIZE_MIN <= size <= SCRATCH_SIZE_MAX:
+            raise SBRError(
+                f"--scratch-size must be in {SCRATCH_SIZE_MIN}-{SCRATCH_SIZE_MAX} pixels, got {size} "
+                f"({3 * size * size / 1e3:.0f} KB per camera frame held in memory); the default is 32."
+            )
+
+    def _validate_expert_root(self) -> None:
+        """Refuses a separate expert dataset that is the source dataset itself."""
+        if not self.expert_repo_id:
+            return
+        same_root = (
+            self.root is not None
+            and self.expert_root is not None
+            and Path(self.root).resolve() == Path(self.expert_root).resolve()
+        )
+        same_repo = self.expert_root is None and self.root is None and self.expert_repo_id == self.repo_id
+        if same_root or same_repo:
+            raise SBRError(
+                "--expert-root/--expert-repo-id is the source dataset itself; an expert dataset must be "
+                "another dataset. To take experts from the source, use --expert-episodes, --expert-task or "
+                "--expert-success-key."
             )
 
 
@@ -289,6 +347,18 @@ class _FlagOption:
         """The config field the flag sets (the engine's name for it)."""
         return self.flag.parameter or self.path[-1]
 
+    def get(self, options: RetrieveOptions) -> Any:
+        """The option's value in ``options``."""
+        value = options
+        for name in self.path:
+            value = getattr(value, name)
+        return value
+
+    @property
+    def default(self) -> Any:
+        """The option's default value (of :class:`RetrieveOptions` or of its nested config)."""
+        return self.get(_DEFAULTS)
+
 
 def _flag_options() -> tuple[_FlagOption, ...]:
     """Every flag of :class:`RetrieveOptions`, in field order."""
@@ -303,6 +373,8 @@ def _flag_options() -> tuple[_FlagOption, ...]:
 
 
 FLAG_OPTIONS = _flag_options()
+_DEFAULTS = RetrieveOptions(repo_id="")
+OPTIONS_BY_DEST = {o.flag.dest: o for o in FLAG_OPTIONS}
 DESTS = {o.flag.dest for o in FLAG_OPTIONS}
 # Engine-config parameter -> the flag that sets it, e.g. "mode" -> "--search", "steps" -> "--wm-steps".
 PARAMETER_FLAGS: dict[str, str] = {o.parameter: o.flag.name for o in FLAG_OPTIONS if not o.flag.negate}
@@ -318,18 +390,38 @@ def _value_type(hint: Any) -> tuple[Any, bool]:
     return hint, False
 
 
+def _help(option: _FlagOption) -> str:
+    """The flag's help line with its default (unless the text already gives it)."""
+    text = option.flag.help or ""
+    default = option.default
+    if option.flag.negate or default is None or "default" in text.lower():
+        return text
+    if isinstance(default, list):
+        default = " ".join(str(v) for v in default)
+    return f"{text} Default {default}." if text else f"Default {default}."
+
+
+def snake_alias(flag: Flag) -> str | None:
+    """The draccus-style spelling of a flag (``--repo_id`` for ``--repo-id``), when it differs."""
+    alias = "--" + flag.dest
+    return alias if alias != flag.name else None
+
+
 def add_option_flags(parser: argparse.ArgumentParser) -> None:
-    """Adds every option's flag to ``parser``, in its ``--help`` group.
+    """Adds every option's flag to ``parser``, in its ``--help`` group, with its default in its help.
 
     Flags default to ``argparse.SUPPRESS``: a parsed namespace holds only the flags given, so that they win
     over a ``--config`` file and the defaults of :class:`RetrieveOptions` (see :func:`options_from_flags`).
+    Each flag with a '-' is also accepted in its draccus spelling (``--repo_id``), hidden from ``--help``.
+    The parser must have ``allow_abbrev=False``: an abbreviation (``--gam``) would otherwise be taken
+    for a flag and win over the ``--config`` file under a name the precedence does not see.
     """
     groups = {}
     for option in FLAG_OPTIONS:
         flag = option.flag
         if flag.group not in groups:
             groups[flag.group] = parser.add_argument_group(flag.group)
-        kwargs: dict[str, Any] = {"help": flag.help, "default": argparse.SUPPRESS}
+        kwargs: dict[str, Any] = {"default": argparse.SUPPRESS, "dest": flag.dest}
         item, is_list = _value_type(option.type)
         if item is bool:
             kwargs["action"] = "store_true"
@@ -337,26 +429,117 @@ def add_option_flags(parser: argparse.ArgumentParser) -> None:
             kwargs["choices"] = flag.choices
             kwargs["nargs"] = "+" if is_list else None
             kwargs["type"] = None if item is str else item
-        groups[flag.group].add_argument(flag.name, **kwargs)
+            kwargs["metavar"] = None if flag.choices else flag.dest.upper()
+        groups[flag.group].add_argument(flag.name, help=_help(option), **kwargs)
+        alias = snake_alias(flag)
+        if alias:
+            groups[flag.group].add_argument(alias, help=argparse.SUPPRESS, **kwargs)
+
+
+def _is_yaml(path: Path) -> bool:
+    return path.suffix.lower() in (".yaml", ".yml")
+
+
+def _load_config_text(path: Path) -> Any:
+    """The parsed ``--config`` file: YAML for ``.yaml``/``.yml``, JSON otherwise."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise SBRError(f"Cannot read --config {path}: {e}. Check the path and its permissions.") from e
+    if _is_yaml(path):
+        import yaml
+
+        try:
+            return yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise SBRError(f"Cannot read --config {path}: it is not valid YAML ({e}).") from e
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SBRError(
+            f"Cannot read --config {path}: it is not valid JSON ({e}); name it .yaml for YAML."
+        ) from e
+
+
+_TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+
+
+def _checked_item(value: Any, item: type, key: str, path: Path, flag: Flag) -> Any:
+    """One ``--config`` value checked against the flag's type (JSON/YAML types, no conversion from text)."""
+    if item is bool:
+        ok = isinstance(value, bool)
+    elif item is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif item is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        raise SBRError(
+            f"--config {path}: {key!r} must be {_TYPE_NAMES[item]} (like {flag.name} takes), got "
+            f"{type(value).__name__} {value!r}. Write it without quotes/brackets, e.g. "
+            f'{{"{key}": {json.dumps(_EXAMPLES[item])}}}.'
+        )
+    if flag.choices and value not in flag.choices:
+        raise SBRError(f"--config {path}: {key!r} must be one of {list(flag.choices)}, got {value!r}.")
+    return value
+
+
+_EXAMPLES = {bool: True, int: 10, float: 0.9, str: "text"}
+
+
+def _checked_value(value: Any, option: _FlagOption, path: Path) -> Any:
+    """A ``--config`` value checked against its flag: a list flag takes a list or one value."""
+    key = option.flag.dest
+    item, is_list = _value_type(option.type)
+    if item is bool:
+        item = bool
+    if is_list:
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise SBRError(f"--config {path}: {key!r} is an empty list; give at least one value.")
+        return [_checked_item(v, item, key, path, option.flag) for v in values]
+    return _checked_item(value, item, key, path, option.flag)
+
+
+def _resolve_path(key: str, value: str, folder: Path) -> str:
+    """A path of a ``--config`` file, relative to the file's folder (a file-or-repo value only if found)."""
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        return str(path)
+    if key in PATH_KEYS or (folder / path).exists():
+        return str(folder / path)
+    return value
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
-    """The flag values of a ``--config`` JSON file, keyed by dest (flag names with '_' for '-').
+    """The flag values of a ``--config`` file (JSON, or YAML for ``.yaml``/``.yml``), keyed by dest (flag
+    names with '_' for '-'), each checked against its flag's type; relative paths are resolved against
+    the file's folder.
 
     Raises:
-        SBRError: The file cannot be read, is not a JSON object, or has a key that is no flag's.
+        SBRError: The file cannot be read, is not an object, has a key that is no flag's, or a value of the
+            wrong type.
     """
     path = Path(path)
-    try:
-        values = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SBRError(f"Cannot read --config {path}: {e}.") from e
+    values = _load_config_text(path)
     if not isinstance(values, dict):
-        raise SBRError(f'--config {path} must hold a JSON object of flag values, like {{"delta": 0.9}}.')
-    for key in values:
+        raise SBRError(
+            f"--config {path} must hold a {'YAML mapping' if _is_yaml(path) else 'JSON object'} of flag "
+            f'values, like {{"delta": 0.9}} (it holds a {type(values).__name__}).'
+        )
+    checked = {}
+    for key, value in values.items():
         if key not in DESTS:
             raise SBRError(f"--config {path}: unknown key {key!r}; keys are flag names with '_' for '-'.")
-    return values
+        if value is None:
+            continue  # null: the default
+        value = _checked_value(value, OPTIONS_BY_DEST[key], path)
+        if key in PATH_KEYS + FILE_OR_REPO_KEYS:
+            value = _resolve_path(key, value, path.resolve().parent)
+        checked[key] = value
+    return checked
 
 
 def options_from_flags(values: dict[str, Any]) -> RetrieveOptions:
@@ -377,9 +560,9 @@ def options_from_flags(values: dict[str, Any]) -> RetrieveOptions:
         if option.flag.dest not in values:
             continue
         value = values[option.flag.dest]
-        item, is_list = _value_type(option.type)
-        if is_list and not isinstance(value, list):  # {"delta": 0.9} in a --config file
-            value = [item(value)]
+        _, is_list = _value_type(option.type)
+        if is_list and not isinstance(value, list):
+            value = [value]
         if option.flag.negate:
             value = not value
         if len(option.path) == 1:
@@ -412,4 +595,8 @@ def resolve_device(device: str) -> str:
             raise SBRError(
                 f"--device {device} asked for CUDA, but torch sees no GPU; use --device cpu."
             ) from e
-        raise SBRError(f"--device {device} cannot be used ({e}); use --device cpu or auto.") from e
+        reason = str(e).split("\n")[0][:120]
+        raise SBRError(
+            f"--device {device} is not an available torch device ({reason}); use --device cpu, cuda, cuda:N, "
+            "mps or auto."
+        ) from e

@@ -35,7 +35,8 @@ from lerobot_sbr.datasets.retrieval_output import (
     RetrievalReport,
     card_description,
 )
-from lerobot_sbr.datasets.writing import OutputEpisode, atomic_output, write_dataset
+from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
+from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, segment_frame_labels
@@ -65,6 +66,7 @@ class RetrieveOutcome:
     num_imperfect_frames: int
     imperfect_episode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    push_error: str | None = None
 
 
 @dataclass
@@ -216,19 +218,21 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     arrays = _frame_arrays(pool, latents, result, opts.deltas[0])
     handle_write(target, pool, episodes, report, arrays, opts, timings, started)
     if opts.push_to_hub:
-        handle_push(target, report, opts)
+        outcome.push_error = handle_push(target, report, opts)
     return outcome
 
 
 def handle_target(opts: RetrieveOptions) -> tuple[str, Path]:
-    """The output repo id and folder, checked before any work: the folder must be new, or ``--force``."""
+    """The output repo id and folder, checked before any work: leftovers of killed runs on it are cleaned
+    up, and the folder must be new (or ``--force``) and creatable."""
     repo_id, root = resolve_output(opts)
-    if root.exists() and not opts.force:
-        raise SBRError(
-            f"Output folder {root} already exists; pass --force to replace it, or choose "
-            "another --output-root."
-        )
+    recover_leftovers(root)
+    _CREATED_PARENTS[root] = check_output_location(root, opts.force)
     return repo_id, root
+
+
+# Output folder -> the parent folders check_output_location created for it (removed when the run fails).
+_CREATED_PARENTS: dict[Path, list[Path]] = {}
 
 
 def handle_load(opts: RetrieveOptions) -> Pool:
@@ -544,7 +548,7 @@ def handle_write(
     """
     repo_id, root = target
     written = time.perf_counter()
-    with atomic_output(root, opts.force) as stage:
+    with staged_output(root, opts.force, _CREATED_PARENTS.pop(root, [])) as stage:
         dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress)
         timings["write"] = time.perf_counter() - written
         timings["total"] = time.perf_counter() - started
@@ -556,13 +560,35 @@ def handle_write(
     logger.debug("Wrote %d episodes of %s to %s", len(episodes), repo_id, root)
 
 
-def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: RetrieveOptions) -> None:
-    """Uploads the written dataset to the hub with its card."""
+def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: RetrieveOptions) -> str | None:
+    """Uploads the written dataset to the hub with its card (``--private``, ``--branch``).
+
+    Returns:
+        None, or what went wrong (offline, no token, no permission...): the local output stays as written.
+    """
     from lerobot.datasets import LeRobotDataset
 
     repo_id, root = target
-    dataset = LeRobotDataset(repo_id, root=root)
-    dataset.push_to_hub(tags=["lerobot-sbr", "sbr"], dataset_description=card_description(report))
+    try:
+        dataset = LeRobotDataset(repo_id, root=root)
+        dataset.push_to_hub(
+            branch=opts.branch,
+            private=opts.private,
+            tags=["lerobot-sbr", "sbr"],
+            dataset_description=card_description(report),
+        )
+    except Exception as e:  # huggingface_hub raises many kinds: offline, HTTP, auth, repo errors
+        hint = (
+            "unset HF_HUB_OFFLINE and retry"
+            if "offline" in f"{type(e).__name__} {e}".lower()
+            else "check the network and `huggingface-cli login`"
+        )
+        return (
+            f"--push-to-hub could not upload {root} as {repo_id}: {type(e).__name__}: {e}. The dataset is "
+            f"written locally; {hint}, then upload it with `huggingface-cli upload {repo_id} {root} "
+            "--repo-type dataset`."
+        )
+    return None
 
 
 def _rounded(timings: dict[str, float]) -> dict[str, float]:
