@@ -20,3 +20,6 @@ REPORT_NAME = "sbr_report.json"
 ARRAYS_NAME = "sbr_frames.npz"
 SIMILARITY_FIGURE = "sbr_similarity.png"
 LATENT_MAP_FIGURE = "sbr_latent_map.png"
+
+# Policy types of this plugin whose training loss is weighted by WEIGHT_KEY.
+WEIGHTED_POLICIES = ("act_sbr", "diffusion_sbr", "baku_sbr")

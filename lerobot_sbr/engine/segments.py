@@ -98,6 +98,36 @@ def group_segments(
     return segments
 
 
+def retrieved_runs(segments: list[Segment], step_by_frame: dict[int, dict[int, int]]) -> list[Segment]:
+    """The segments cut down to their runs of consecutive retrieved frames: no context, no holes.
+
+    Args:
+        segments: Segments from :func:`group_segments`.
+        step_by_frame: Per source episode, the retrieval step of each retrieved frame.
+
+    Returns:
+        One segment per run, in the order of ``segments``.
+    """
+    runs: list[Segment] = []
+    for seg in segments:
+        steps = step_by_frame[seg.source_episode]
+        frames = np.array(sorted(f for f in steps if seg.first_retrieved <= f <= seg.last_retrieved))
+        for run in np.split(frames, np.flatnonzero(np.diff(frames) > 1) + 1):
+            first, last = int(run[0]), int(run[-1])
+            runs.append(
+                Segment(
+                    seg.source_episode,
+                    first,
+                    last,
+                    first,
+                    last,
+                    len(run),
+                    tuple(sorted({steps[int(f)] for f in run})),
+                )
+            )
+    return runs
+
+
 def segment_frame_labels(
     segment: Segment, step_by_frame: dict[int, int], gamma: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

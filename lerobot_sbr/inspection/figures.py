@@ -68,44 +68,79 @@ def sample_imperfect_episodes(table: FrameTable, report: Mapping, count: int = 6
     return sorted(chosen)[:count]
 
 
-def _similarity_panel(ax, table: FrameTable, report: Mapping, episode: int, main_label: str) -> set[int]:
-    """One episode's panel of :func:`similarity_figure`; returns the retrieval steps it shows."""
+def criterion_definition(report: Mapping) -> str:
+    """One line saying what the plotted criterion is."""
+    if method_of(report) == "ilid":
+        return "p(expert): the ILID discriminator's probability that a frame is an expert frame."
+    return (
+        "F = (d_max - d) / (d_max - d_min), d = latent distance to the nearest expert frame "
+        "(1: the closest imperfect frame, 0: the farthest); F > δ: reached."
+    )
+
+
+def _step_colormap(num_steps: int):
+    """A discrete colormap (and its norm) of the retrieval steps, purple for step 0 to yellow."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    colors = [_rgb(step_color(k, num_steps)) for k in range(max(num_steps, 1))]
+    cmap = ListedColormap(colors, name="sbr_steps")
+    return cmap, BoundaryNorm(np.arange(-0.5, len(colors) + 0.5), cmap.N)
+
+
+def _step_colorbar(fig, axes, num_steps: int, label: str, alpha: float = 1.0) -> None:
+    from matplotlib.cm import ScalarMappable
+
+    cmap, norm = _step_colormap(num_steps)
+    mappable = ScalarMappable(norm=norm, cmap=cmap)
+    bar = fig.colorbar(mappable, ax=axes, location="right", shrink=0.6, aspect=30, pad=0.01, alpha=alpha)
+    bar.set_ticks(range(num_steps) if num_steps <= 12 else np.linspace(0, num_steps - 1, 6).round())
+    bar.set_label(label, fontsize=8)
+    bar.ax.tick_params(labelsize=7)
+
+
+def _criterion_limits(table: FrameTable, episodes: list[int]) -> tuple[float, float]:
+    """One y-range for every panel: the criteria of the plotted episodes and the threshold."""
+    rows = [table.episode_rows(MAIN_SOURCE, e) for e in episodes]
+    values = [table.criterion[:, r].ravel() for r in rows if len(r)] + [np.array([table.threshold])]
+    finite = np.concatenate(values)
+    finite = finite[np.isfinite(finite)]
+    low, high = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
+    pad = 0.05 * max(high - low, 1e-3)
+    return low - pad, high + pad
+
+
+def _similarity_panel(ax, table: FrameTable, report: Mapping, episode: int, main_label: str) -> None:
+    """One episode's panel of :func:`similarity_figure`."""
     crit, thr = criterion_names(report)
-    num_steps = table.num_steps
-    used_steps: set[int] = set()
     idx = table.episode_rows(MAIN_SOURCE, episode)
-    frames = table.frame[idx]
-    crit0 = table.criterion[0, idx]
-    steps = table.step[idx]
+    frames, crit0, steps = table.frame[idx], table.criterion[0, idx], table.step[idx]
     segs = segments_of(report, episode)
     for seg in segs:
         ax.axvspan(int(seg["start"]) - 0.5, int(seg["end"]) + 0.5, color="0.9", lw=0)
     for f, s in zip(frames, steps, strict=True):
         if s >= 0:
-            ax.axvspan(f - 0.5, f + 0.5, color=_rgb(step_color(int(s), num_steps), 0.45), lw=0)
-            used_steps.add(int(s))
+            ax.axvspan(f - 0.5, f + 0.5, color=_rgb(step_color(int(s), table.num_steps), 0.55), lw=0)
     ax.plot(frames, crit0, color="black", lw=1.4, label=main_label)
     if len(table.criterion) > 1:
+        last = len(table.criterion) - 1
         ax.plot(
-            frames,
-            table.criterion[-1, idx],
-            color="0.45",
-            lw=1.0,
-            ls="--",
-            label=f"{crit} at the last step ({len(table.criterion) - 1})",
+            frames, table.criterion[-1, idx], color="0.45", lw=1.0, ls="--", label=f"{crit} at step {last}"
         )
     ax.axhline(
         table.threshold, color=_rgb(THRESHOLD_COLOR), lw=1.2, ls=":", label=f"{thr} = {table.threshold:g}"
     )
     like = table.expert_like[idx]
-    if like.any():  # a strip along the bottom edge (x in data, y in axes coordinates)
+    if like.any():  # on the curve itself, so they are seen where F crosses δ
         ax.plot(
             frames[like],
-            np.full(like.sum(), 0.03),
-            "s",
-            color=_rgb(EXPERT_COLOR),
-            ms=3,
-            transform=ax.get_xaxis_transform(),
+            crit0[like],
+            "o",
+            ms=5,
+            mfc=_rgb(EXPERT_COLOR),
+            mec="black",
+            mew=0.6,
+            ls="none",
+            label=f"expert-like ({crit} > {thr} at step 0, not retrieved)",
         )
     out = ", ".join(str(s["output_episode"]) for s in segs)
     ax.set_title(
@@ -117,47 +152,60 @@ def _similarity_panel(ax, table: FrameTable, report: Mapping, episode: int, main
     ax.set_ylabel(crit)
     ax.set_xlim(frames.min() - 0.5, frames.max() + 0.5)
     ax.tick_params(labelsize=8)
-    return used_steps
+
+
+def _similarity_legend(fig, axes, report: Mapping, table: FrameTable) -> None:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles, labels = {}, {}
+    for ax in axes:  # the union over panels (not every panel has expert-like frames)
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+            labels.setdefault(label, label)
+    if report.get("segments"):
+        handles["segment"] = Patch(color="0.9")
+        labels["segment"] = "segment written (context frames, weight 0)"
+    if not handles:
+        handles["none"] = Line2D([], [])
+        labels["none"] = ""
+    fig.legend(
+        list(handles.values()),
+        list(labels.values()),
+        loc="outside lower center",
+        ncols=3,
+        fontsize=8,
+        frameon=False,
+    )
 
 
 def similarity_figure(table: FrameTable, report: Mapping, path: Path, episodes: list[int]) -> Path:
-    """F (or the baseline's criterion) over time for ``episodes``, the threshold line, and the retrieved
-    frames shaded by retrieval step; expert-like frames (above the threshold at step 0) marked below."""
+    """F (or the baseline's criterion) over time for ``episodes`` on one y-scale, the threshold line, the
+    retrieved frames shaded by retrieval step (a colour bar), expert-like frames marked on the curve."""
     from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
 
     crit, thr = criterion_names(report)
     params = report.get("parameters", {})
     is_ilid = method_of(report) == "ilid"
     main_label = f"{crit} (discriminator)" if is_ilid else f"{crit} vs the expert set (step 0)"
-    num_steps = table.num_steps
     rows = max(1, len(episodes))
-    fig = Figure(figsize=(9.0, 1.0 + 1.9 * rows), dpi=DPI, layout="constrained")
-    axes = fig.subplots(rows, 1, squeeze=False)[:, 0]
-    used_steps: set[int] = set()
+    fig = Figure(figsize=(9.5, 1.4 + 1.8 * rows), dpi=DPI, layout="constrained")
+    axes = fig.subplots(rows, 1, squeeze=False, sharey=True)[:, 0]
     for ax, episode in zip(axes, episodes, strict=False):
-        used_steps |= _similarity_panel(ax, table, report, episode, main_label)
-    if not episodes:
+        _similarity_panel(ax, table, report, episode, main_label)
+    if episodes:
+        axes[0].set_ylim(*_criterion_limits(table, episodes))
+    else:
         axes[0].text(0.5, 0.5, "no imperfect episode", ha="center", va="center", transform=axes[0].transAxes)
     axes[-1].set_xlabel("frame index")
-    handles, labels = axes[0].get_legend_handles_labels()
-    for s in sorted(used_steps):
-        handles.append(Patch(color=_rgb(step_color(s, num_steps), 0.45)))
-        labels.append(f"retrieved at step {s}")
-    if report.get("segments"):
-        handles.append(Patch(color="0.9"))
-        labels.append("segment written (with context)")
-    if table.expert_like.any():
-        handles.append(Patch(color=_rgb(EXPERT_COLOR)))
-        labels.append(f"expert-like ({crit} > {thr} at step 0)")
-    fig.legend(
-        handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8, frameon=False
-    )
+    _similarity_legend(fig, axes, report, table)
+    if (table.step >= 0).any():
+        _step_colorbar(fig, axes, table.num_steps, "retrieval step k of a shaded frame (weight γ^k)", 0.55)
     search = "" if is_ilid else f", search {params.get('search')}"
     fig.suptitle(
         f"{_method_title(report)}: {crit} over time, {thr} = {table.threshold:g}, "
-        f"K = {params.get('k')}{search}",
-        fontsize=10,
+        f"K = {params.get('k')}{search}\n{criterion_definition(report)}",
+        fontsize=8.5,
     )
     fig.savefig(path)
     return path
@@ -172,47 +220,43 @@ def _method_title(report: Mapping) -> str:
 def latent_map_figure(
     table: FrameTable, report: Mapping, coords: np.ndarray, description: str, path: Path
 ) -> Path:
-    """Every frame's latent in 2-D, coloured by class (rejected drawn first, expert last)."""
+    """Every frame's latent in 2-D: the many rejected frames small and faint underneath, experts above
+    them, retrieved frames on top, coloured by retrieval step with a colour bar."""
     from matplotlib.figure import Figure
 
-    num_steps = table.num_steps
-    fig = Figure(figsize=(7.5, 6.5), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(8.0, 6.5), dpi=DPI, layout="constrained")
     ax = fig.subplots()
-    size = float(np.clip(4000.0 / max(len(table), 1), 1.0, 14.0))
-    groups = [
-        (REJECTED, "rejected", _rgb(REJECTED_COLOR)),
-        (REACHED, "reached (not retrieved)", _rgb(REACHED_COLOR)),
+    base = float(np.clip(6000.0 / max(len(table), 1), 4.0, 16.0))
+    layers = [
+        (table.category == REJECTED, "rejected", dict(s=base * 0.5, color=_rgb(REJECTED_COLOR), alpha=0.3)),
+        (
+            table.category == REACHED,
+            "reached, not retrieved",
+            dict(s=base, color=_rgb(REACHED_COLOR), alpha=0.7),
+        ),
+        (table.category == EXPERT, "expert", dict(s=base, color=_rgb(EXPERT_COLOR), alpha=0.6)),
     ]
-    for class_id, label, color in groups:
-        mask = table.category == class_id
+    for mask, label, style in layers:
         if mask.any():
-            ax.scatter(
-                *coords[mask].T, s=size, color=color, lw=0, label=f"{label} ({mask.sum()})", rasterized=True
-            )
+            ax.scatter(*coords[mask].T, lw=0, label=f"{label} ({mask.sum()})", rasterized=True, **style)
     retrieved = table.category >= RETRIEVED
-    for s in np.unique(table.category[retrieved] - RETRIEVED):
-        mask = table.category == RETRIEVED + s
+    if retrieved.any():
+        cmap, norm = _step_colormap(table.num_steps)
         ax.scatter(
-            *coords[mask].T,
-            s=size * 1.5,
-            color=_rgb(step_color(int(s), num_steps)),
-            lw=0,
-            label=f"retrieved at step {s} ({mask.sum()})",
-            rasterized=True,
+            *coords[retrieved].T,
+            c=table.category[retrieved] - RETRIEVED,
+            cmap=cmap,
+            norm=norm,
+            s=base * 2.5,
+            edgecolors="black",
+            linewidths=0.3,
+            label=f"retrieved ({retrieved.sum()}), colour = step",
+            zorder=3,
         )
-    mask = table.category == EXPERT
-    if mask.any():
-        ax.scatter(
-            *coords[mask].T,
-            s=size * 1.5,
-            color=_rgb(EXPERT_COLOR),
-            lw=0,
-            label=f"expert ({mask.sum()})",
-            rasterized=True,
-        )
+        _step_colorbar(fig, ax, table.num_steps, "retrieval step k (weight γ^k)")
     ax.set_xlabel("component 1")
     ax.set_ylabel("component 2")
-    ax.legend(fontsize=8, markerscale=2.0, loc="best", framealpha=0.8)
+    ax.legend(fontsize=8, markerscale=1.5, loc="best", framealpha=0.85)
     ax.set_title(f"{_method_title(report)}: {latent_name(report)} ({description})", fontsize=10)
     fig.savefig(path)
     return path

@@ -14,7 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
+from lerobot_sbr.constants import (
+    ARRAYS_NAME,
+    CONTEXT_STEP,
+    EXPERT_STEP,
+    REPORT_NAME,
+    SOURCE_EPISODE_KEY,
+    SOURCE_FRAME_KEY,
+    STEP_KEY,
+    WEIGHT_KEY,
+)
 from lerobot_sbr.datasets.retrieval_output import (
     EXPERT_SOURCE,
     MAIN_SOURCE,
@@ -104,6 +113,8 @@ class FrameTable:
         category: Frame class (``EXPERT``, ``RETRIEVED + k``, ``REACHED``, ``REJECTED``); shape (N,).
         threshold: δ for SBR (the ILID baseline: its probability threshold).
         num_steps: Steps that retrieved frames (the last retrieving step + 1); step colours span them.
+        source_episode: ``sbr.source_episode`` per row, when read from an output's columns; else None.
+        source_frame: ``sbr.source_frame`` per row, when read from an output's columns; else None.
     """
 
     source: np.ndarray
@@ -117,6 +128,8 @@ class FrameTable:
     category: np.ndarray
     threshold: float
     num_steps: int
+    source_episode: np.ndarray | None = None
+    source_frame: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.source)
@@ -220,23 +233,36 @@ def latent_name(report: Mapping) -> str:
     )
 
 
+SBR_COLUMNS = (WEIGHT_KEY, STEP_KEY, SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY)
+
+
 @dataclass
 class RetrievalOutput:
     """A retrieval output folder read back.
 
     Attributes:
         root: The output dataset's folder.
-        report: ``sbr_report.json``.
-        arrays: ``sbr_frames.npz``, loaded into memory.
+        report: ``sbr_report.json`` (from the columns: a minimal report, see :func:`load_columns_output`).
+        arrays: ``sbr_frames.npz``, loaded into memory; None when only the dataset's columns are left.
+        columns: The frame table read from the output's ``sbr.*`` columns (with ``arrays`` None).
     """
 
     root: Path
     report: RetrievalReport
-    arrays: RetrievalArrays = field(repr=False)
+    arrays: RetrievalArrays | None = field(repr=False)
+    columns: FrameTable | None = field(default=None, repr=False)
+
+    @property
+    def from_columns(self) -> bool:
+        """True when ``sbr_report.json``/``sbr_frames.npz`` are gone and the table comes from the columns
+        (rows are then the output's own frames: no criterion, no latents, no imperfect episodes)."""
+        return self.arrays is None
 
     @cached_property
     def table(self) -> FrameTable:
         """Per-frame labels (computed on first use)."""
+        if self.columns is not None:
+            return self.columns
         return frame_table(self.arrays, self.report)
 
 
@@ -388,3 +414,87 @@ def parse_episode_selection(text: str | None, table: FrameTable) -> list[tuple[i
         names = [f"{'e' if s == EXPERT_SOURCE else ''}{e}" for s, e in unknown[:10]]
         raise SBRError(f"--episodes names {names}, which this retrieval does not have; it has {has}.")
     return sorted(chosen)
+
+
+def has_sbr_columns(root: str | Path) -> bool:
+    """Whether the LeRobotDataset at ``root`` has every ``sbr.*`` column a retrieval output writes."""
+    import json
+
+    info = Path(root) / "meta" / "info.json"
+    try:
+        features = json.loads(info.read_text()).get("features", {})
+    except (OSError, ValueError):
+        return False
+    return all(key in features for key in SBR_COLUMNS)
+
+
+def columns_frame_table(step: np.ndarray, weight: np.ndarray, episode: np.ndarray, frame: np.ndarray):
+    """The frame table of an output's own frames, from its ``sbr.step`` and ``sbr.weight`` columns.
+
+    Expert frames (step -1) are ``EXPERT``, retrieved ones (k >= 0) ``RETRIEVED + k``, context frames (step
+    -2, weight 0) ``CONTEXT``. There is no criterion (its shape is ``(0, N)``) and nothing is expert-like.
+    """
+    n = len(step)
+    is_expert = step == EXPERT_STEP
+    category = np.full(n, CONTEXT, dtype=np.int64)
+    category[is_expert] = EXPERT
+    category[step >= 0] = RETRIEVED + step[step >= 0]
+    unknown = ~is_expert & (step < 0) & (step != CONTEXT_STEP)
+    if unknown.any():
+        logger.warning("%d frame(s) have an unknown sbr.step; shown as context.", int(unknown.sum()))
+    return FrameTable(
+        source=np.full(n, MAIN_SOURCE, dtype=np.int64),
+        episode=episode,
+        frame=frame,
+        is_expert=is_expert,
+        step=np.where(step >= 0, step, -1),
+        weight=weight.astype(np.float32),
+        criterion=np.zeros((0, n)),
+        expert_like=np.zeros(n, dtype=bool),
+        category=category,
+        threshold=float("nan"),
+        num_steps=int(step.max()) + 1 if (step >= 0).any() else 1,
+    )
+
+
+def load_columns_output(root: str | Path, repo_id: str | None = None) -> tuple[RetrievalOutput, dict]:
+    """Reads a retrieval output whose side files are gone (``lerobot-edit-dataset`` keeps only the dataset)
+    from its ``sbr.*`` columns; the output's own frames stand in for the source datasets.
+
+    Args:
+        root: The output dataset's folder.
+        repo_id: Its repo id, if known (default: the folder name).
+
+    Returns:
+        The output (``from_columns`` True) and ``{MAIN_SOURCE: SourceData}`` of the output dataset itself.
+    """
+    from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
+
+    root = Path(root)
+    dataset = load_lerobot_dataset(repo_id or f"local/{root.name}", root)
+    data = read_source(dataset)
+    hf, n = dataset.hf_dataset, len(data.episode_index)
+    values = hf.with_format("numpy", columns=list(SBR_COLUMNS))[:]
+    col = {k: np.asarray(values[k]).reshape(n) for k in SBR_COLUMNS}
+    step = col[STEP_KEY].astype(np.int64)
+    table = columns_frame_table(step, col[WEIGHT_KEY], data.episode_index, data.frame_index)
+    table.source_episode = col[SOURCE_EPISODE_KEY].astype(np.int64)
+    table.source_frame = col[SOURCE_FRAME_KEY].astype(np.int64)
+    experts = sorted({int(e) for e in data.episode_index[table.is_expert]})
+    report = RetrievalReport(
+        source={"repo_id": repo_id or root.name, "root": str(root)},
+        parameters={"method": "sbr"},
+        segments=[],
+        expert_episodes=experts,
+        imperfect_episodes=[],
+        output={"repo_id": repo_id or root.name, "root": str(root)},
+        extra={"from_columns": True},
+    )
+    logger.warning(
+        "%s has no %s/%s (lerobot-edit-dataset does not carry them): showing what the dataset's sbr.* "
+        "columns hold, without F curves or the latent map.",
+        root,
+        REPORT_NAME,
+        ARRAYS_NAME,
+    )
+    return RetrievalOutput(root, report, None, columns=table), {MAIN_SOURCE: data}

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_sbr.constants import REPORT_NAME
 from lerobot_sbr.datasets.camera_frames import camera_keys
 from lerobot_sbr.datasets.retrieval_output import (
     EXPERT_SOURCE,
@@ -54,7 +55,9 @@ from lerobot_sbr.inspection.output import (
     class_color,
     class_label,
     criterion_names,
+    has_sbr_columns,
     latent_name,
+    load_columns_output,
     load_retrieval_output,
     load_source_datasets,
     parse_episode_selection,
@@ -66,6 +69,9 @@ logger = logging.getLogger(__name__)
 
 APPLICATION_ID = "lerobot_sbr_inspect"
 JPEG = "image/jpeg"
+# Readable on the viewer's light and dark themes alike.
+WEIGHT_COLOR = (31, 119, 180)
+STEP_POINT_COLOR = (214, 95, 0)
 LATENT_GROUPS = {"expert": [EXPERT], "retrieved": None, "reached": [REACHED], "rejected": [REJECTED]}
 
 
@@ -131,6 +137,7 @@ class EpisodeView:
     dataset_rows: slice  # rows of the source dataset
     is_expert: bool
     timeline: str
+    from_output: bool = False  # an episode of the output itself (its side files are gone)
 
     @property
     def frame_timeline(self) -> str:
@@ -145,6 +152,8 @@ class EpisodeView:
     @property
     def label(self) -> str:
         """How the text calls it."""
+        if self.from_output:
+            return f"output episode {self.episode}"
         return f"{'expert-dataset ' if self.source == EXPERT_SOURCE else ''}episode {self.episode}"
 
 
@@ -186,17 +195,20 @@ class InspectResult:
             self.recording.disconnect()
 
 
-def timeline_name(source: int, episode: int, is_expert: bool, width: int) -> str:
-    """``ep005``, ``ep001_expert``, or ``expert_ds_ep002`` for an episode of a separate expert dataset."""
+def timeline_name(source: int, episode: int, is_expert: bool, width: int, from_output: bool = False) -> str:
+    """``ep005``, ``ep001_expert``, or ``expert_ds_ep002`` for an episode of a separate expert dataset;
+    ``out_ep003`` (``out_ep000_expert``) for an output episode when only the output's columns are left."""
+    if from_output:
+        return f"out_ep{episode:0{width}d}" + ("_expert" if is_expert else "")
     if source == EXPERT_SOURCE:
         return f"expert_ds_ep{episode:0{width}d}"
     return f"ep{episode:0{width}d}" + ("_expert" if is_expert else "")
 
 
 def episode_views(
-    table: FrameTable, sources: dict[int, object], selection: list[tuple[int, int]]
+    table: FrameTable, sources: dict[int, object], selection: list[tuple[int, int]], from_output: bool = False
 ) -> list[EpisodeView]:
-    """The logged episodes, with their rows in the arrays and in their dataset."""
+    """The logged episodes, with their rows in the arrays (or the output) and in their dataset."""
     width = max(3, len(str(int(table.episode.max()))) if len(table) else 3)
     views = []
     for source, episode in selection:
@@ -210,7 +222,8 @@ def episode_views(
                 rows,
                 slice(start, start + len(rows)),
                 is_expert,
-                timeline_name(source, episode, is_expert, width),
+                timeline_name(source, episode, is_expert, width, from_output),
+                from_output,
             )
         )
     return views
@@ -279,12 +292,43 @@ def camera_name(key: str) -> str:
     return key.removeprefix("observation.images.")
 
 
-def make_blueprint(camera_names: list[str], timeline: str | None, map_description: str, report: dict):
-    """The layout: cameras and text left; similarity, weights, lanes, proprio and action middle; the map
-    right. The time panel starts on ``timeline``."""
+def _series_views(report: dict, num_steps: int, with_criterion: bool) -> list:
+    """The middle column: F per step (when stored), weight, step, lanes, state and action, each its own
+    panel and y-axis (the weight's 0-1 line is no longer flattened beside the step dots)."""
     import rerun.blueprint as rrb
 
     crit, thr = criterion_names(report)
+    views = [
+        rrb.TimeSeriesView(
+            origin="sbr/weight", name="Weight (sbr.weight)", axis_y=rrb.ScalarAxis(range=(0.0, 1.05))
+        ),
+        rrb.TimeSeriesView(
+            origin="sbr/step",
+            name="Retrieval step (sbr.step, retrieved frames)",
+            axis_y=rrb.ScalarAxis(range=(-0.5, max(num_steps, 1) - 0.5)),
+        ),
+        rrb.StateTimelineView(origin="sbr/lanes", name="Frames and retrieved segments"),
+        rrb.TimeSeriesView(contents=["robot/state", "robot/environment_state"], name="State"),
+        rrb.TimeSeriesView(origin="robot/action", name="Action"),
+    ]
+    if with_criterion:
+        name = f"{crit} per retrieval step, {thr} line"
+        views.insert(0, rrb.TimeSeriesView(origin="sbr/similarity", name=name))
+    return views
+
+
+def make_blueprint(
+    camera_names: list[str],
+    timeline: str | None,
+    map_description: str | None,
+    report: dict,
+    num_steps: int = 1,
+):
+    """The layout: cameras and text left; similarity, weight, step, lanes, proprio and action middle; the
+    map right. The time panel starts on ``timeline``. With ``map_description`` None (an output read from
+    its columns alone) there is no F panel, and the right column explains what is missing."""
+    import rerun.blueprint as rrb
+
     cameras = [rrb.Spatial2DView(origin=f"camera/{name}", name=name) for name in camera_names]
     left_top = cameras[0] if len(cameras) == 1 else rrb.Grid(*cameras) if cameras else None
     text = rrb.Tabs(
@@ -292,15 +336,12 @@ def make_blueprint(camera_names: list[str], timeline: str | None, map_descriptio
         rrb.TextDocumentView(origin="report", name="Retrieval"),
     )
     left = rrb.Vertical(left_top, text, row_shares=[3, 2]) if left_top is not None else text
-    middle = rrb.Vertical(
-        rrb.TimeSeriesView(origin="sbr/similarity", name=f"{crit} per retrieval step, {thr} line"),
-        rrb.TimeSeriesView(contents=["sbr/weight", "sbr/step"], name="Weight and retrieval step"),
-        rrb.StateTimelineView(origin="sbr/lanes", name="Frames and retrieved segments"),
-        rrb.TimeSeriesView(contents=["robot/state", "robot/environment_state"], name="State"),
-        rrb.TimeSeriesView(origin="robot/action", name="Action"),
-        row_shares=[3, 2, 2, 2, 2],
-    )
-    right = rrb.Spatial2DView(origin="latent_map", name=f"Latent map ({map_description})")
+    series = _series_views(report, num_steps, with_criterion=map_description is not None)
+    middle = rrb.Vertical(*series, row_shares=[3, 2, 2, 2, 2, 2][-len(series) :])
+    if map_description is None:
+        right = rrb.TextDocumentView(origin="report", name="Retrieval (from the dataset's columns)")
+    else:
+        right = rrb.Spatial2DView(origin="latent_map", name=f"Latent map ({map_description})")
     return rrb.Blueprint(
         rrb.Horizontal(left, middle, right, column_shares=[2, 3, 3]),
         rrb.TimePanel(timeline=f"{timeline}/frame" if timeline else None),
@@ -309,7 +350,57 @@ def make_blueprint(camera_names: list[str], timeline: str | None, map_descriptio
     )
 
 
-def _report_markdown(output: RetrievalOutput, lmap: LatentMap) -> str:
+COLUMNS_NOTE = (
+    "This output has no `sbr_report.json` / `sbr_frames.npz` (LeRobot's `lerobot-edit-dataset` "
+    "operations keep the dataset's columns only), so this view shows what the `sbr.*` columns hold: each "
+    "output episode's frames, weight and retrieval step, and where it came from "
+    "(`sbr.source_episode`, `sbr.source_frame`). Not shown: F per step and the δ line, the latent map, "
+    "and the imperfect frames that were not retrieved. Inspect the unedited output for those."
+)
+
+
+def _columns_report_markdown(output: RetrievalOutput) -> str:
+    table = output.table
+    episodes = table.episodes()
+    experts = sum(1 for _, e in episodes if table.is_expert[table.episode_rows(MAIN_SOURCE, e)].all())
+    retrieved = table.step >= 0
+    return "\n".join(
+        [
+            f"# Retrieval output `{output.root.name}` (from its columns)",
+            "",
+            COLUMNS_NOTE,
+            "",
+            f"- {len(episodes)} episodes: {experts} expert, {len(episodes) - experts} retrieved segments",
+            f"- {len(table)} frames: {int(table.is_expert.sum())} expert, {int(retrieved.sum())} retrieved "
+            f"(steps 0-{table.num_steps - 1}), {int((table.category == CONTEXT).sum())} context (weight 0)",
+        ]
+    )
+
+
+def _columns_episode_markdown(output: RetrievalOutput, view: EpisodeView) -> str:
+    table = output.table
+    rows = view.rows
+    src_ep = np.unique(table.source_episode[rows])
+    src_frame = table.source_frame[rows]
+    frames = f"source frames {int(src_frame.min())}-{int(src_frame.max())}"
+    kind = "EXPERT" if view.is_expert else "retrieved segment"
+    steps = table.step[rows]
+    retrieved = steps >= 0
+    text = (
+        f"# {view.label}: {kind}\n\n{len(rows)} frames from source episode(s) "
+        f"{', '.join(str(int(e)) for e in src_ep)}, {frames}."
+    )
+    if not view.is_expert:
+        span = ""
+        if retrieved.any():
+            span = f" (steps {int(steps[retrieved].min())}-{int(steps[retrieved].max())})"
+        text += f" {int(retrieved.sum())} retrieved{span}, {int((~retrieved).sum())} context (weight 0)."
+    return text + "\n\nNo F values here: the output's sbr_frames.npz is gone (see the Retrieval tab)."
+
+
+def _report_markdown(output: RetrievalOutput, lmap: LatentMap | None) -> str:
+    if output.from_columns or lmap is None:
+        return _columns_report_markdown(output)
     r = output.report
     p = r["parameters"]
     crit, thr = criterion_names(r)
@@ -336,6 +427,8 @@ def _report_markdown(output: RetrievalOutput, lmap: LatentMap) -> str:
 
 
 def _episode_markdown(output: RetrievalOutput, view: EpisodeView, classes: np.ndarray) -> str:
+    if output.from_columns:
+        return _columns_episode_markdown(output, view)
     r = output.report
     table = output.table
     crit, thr = criterion_names(r)
@@ -397,9 +490,11 @@ class _EpisodeTimes:
 class _Logger:
     """Logs one retrieval output to a Rerun recording stream."""
 
-    def __init__(self, rec, output: RetrievalOutput, sources: dict, lmap: LatentMap, jpeg_quality: int):
+    def __init__(
+        self, rec, output: RetrievalOutput, sources: dict, lmap: LatentMap | None, jpeg_quality: int
+    ):
         """Args: the recording stream, the retrieval output, its source datasets (by source id), the latent
-        map of every frame and the JPEG quality of the camera frames."""
+        map of every frame (None without stored latents) and the JPEG quality of the camera frames."""
         self.rec = rec
         self.output = output
         self.table = output.table
@@ -434,16 +529,17 @@ class _Logger:
                 rr.SeriesLines(names=f"{crit} at step {k}", colors=step_color(k, self.num_steps), widths=1.5),
                 static=True,
             )
-        rec.log(
-            "sbr/similarity/threshold",
-            rr.SeriesLines(names=f"{thr} = {table.threshold:g}", colors=THRESHOLD_COLOR, widths=1.0),
-            static=True,
-        )
-        rec.log("sbr/weight", rr.SeriesLines(names="weight", colors=(230, 230, 230), widths=1.5), static=True)
+        if len(table.criterion):
+            rec.log(
+                "sbr/similarity/threshold",
+                rr.SeriesLines(names=f"{thr} = {table.threshold:g}", colors=THRESHOLD_COLOR, widths=1.0),
+                static=True,
+            )
+        rec.log("sbr/weight", rr.SeriesLines(names="weight", colors=WEIGHT_COLOR, widths=2.0), static=True)
         rec.log(
             "sbr/step",
             rr.SeriesPoints(
-                names="retrieval step", colors=(248, 205, 37), markers="circle", marker_sizes=3.0
+                names="retrieval step", colors=STEP_POINT_COLOR, markers="circle", marker_sizes=3.0
             ),
             static=True,
         )
@@ -474,23 +570,36 @@ class _Logger:
                 ),
                 static=True,
             )
-        coords = self.lmap.coords
-        for group, ids in LATENT_GROUPS.items():
-            mask = table.category >= RETRIEVED if ids is None else np.isin(table.category, ids)
-            if mask.any():
-                rec.log(
-                    f"latent_map/{group}",
-                    rr.Points2D(coords[mask], class_ids=table.category[mask], radii=rr.Radius.ui_points(2.0)),
-                    static=True,
-                )
-        rec.log(
-            "latent_map/current",
-            rr.Points2D.from_fields(colors=CURRENT_COLOR, radii=rr.Radius.ui_points(6.0), draw_order=100.0),
-            static=True,
-        )
+        if self.lmap is not None:
+            self._log_latent_points()
         rec.log(
             "report",
             rr.TextDocument(_report_markdown(self.output, self.lmap), media_type="text/markdown"),
+            static=True,
+        )
+
+    def _log_latent_points(self) -> None:
+        """Every frame's latent, by group; retrieved and expert frames are drawn above the others."""
+        import rerun as rr
+
+        table, coords = self.table, self.lmap.coords
+        draw_order = {"rejected": 1.0, "reached": 2.0, "retrieved": 4.0, "expert": 3.0}
+        for group, ids in LATENT_GROUPS.items():
+            mask = table.category >= RETRIEVED if ids is None else np.isin(table.category, ids)
+            if mask.any():
+                self.rec.log(
+                    f"latent_map/{group}",
+                    rr.Points2D(
+                        coords[mask],
+                        class_ids=table.category[mask],
+                        radii=rr.Radius.ui_points(1.5 if group in ("rejected", "reached") else 2.5),
+                        draw_order=draw_order[group],
+                    ),
+                    static=True,
+                )
+        self.rec.log(
+            "latent_map/current",
+            rr.Points2D.from_fields(colors=CURRENT_COLOR, radii=rr.Radius.ui_points(6.0), draw_order=100.0),
             static=True,
         )
 
@@ -547,7 +656,7 @@ class _Logger:
             rec.send_columns(
                 entity, indexes=times.at(), columns=rr.Scalars.columns(scalars=values[view.dataset_rows])
             )
-        if not view.is_expert:
+        if not view.is_expert and len(table.criterion):
             for k, values in enumerate(table.criterion[:, view.rows]):
                 rec.send_columns(
                     f"sbr/similarity/step_{k:02d}",
@@ -585,17 +694,18 @@ class _Logger:
         """The episode's path through the latent map, its current point, and its description."""
         import rerun as rr
 
-        coords = self.lmap.coords[view.rows]
-        self.rec.send_columns(
-            "latent_map/current", indexes=times.at(), columns=rr.Points2D.columns(positions=coords)
-        )
-        first = np.zeros(len(coords), dtype=bool)
+        first = np.zeros(len(view.rows), dtype=bool)
         first[0] = True
-        self.rec.send_columns(
-            "latent_map/episode",
-            indexes=times.at(first),
-            columns=rr.LineStrips2D.columns(strips=[coords], colors=[(255, 255, 255, 110)]),
-        )
+        if self.lmap is not None:
+            coords = self.lmap.coords[view.rows]
+            self.rec.send_columns(
+                "latent_map/current", indexes=times.at(), columns=rr.Points2D.columns(positions=coords)
+            )
+            self.rec.send_columns(
+                "latent_map/episode",
+                indexes=times.at(first),
+                columns=rr.LineStrips2D.columns(strips=[coords], colors=[(255, 255, 255, 110)]),
+            )
         self.rec.send_columns(
             "episode/info",
             indexes=times.at(first),
@@ -702,6 +812,23 @@ def _open_sink(rec, opts: InspectOptions, blueprint) -> tuple[str, str | None]:
     return "Streamed to a local Rerun viewer.", None
 
 
+def _load_for_inspect(opts: InspectOptions) -> tuple[RetrievalOutput, dict, LatentMap | None]:
+    """The output, the datasets its frames come from, and the latent map (None without the side files).
+
+    A LeRobotDataset with the ``sbr.*`` columns but without ``sbr_report.json`` (what
+    ``lerobot-edit-dataset`` leaves of an output) is read from its columns; anything else goes through
+    :func:`load_retrieval_output` and its errors.
+    """
+    root = resolve_output_root(opts.target, opts.root)
+    if not (root / REPORT_NAME).exists() and has_sbr_columns(root):
+        repo_id = opts.target if opts.root is not None else None
+        output, sources = load_columns_output(root, repo_id)
+        return output, sources, None
+    output = load_retrieval_output(root)
+    sources = load_source_datasets(output, opts.source_root, opts.expert_root)
+    return output, sources, latent_map(output.arrays["latents"], opts.latent_map)
+
+
 def run_inspect(opts: InspectOptions) -> InspectResult:
     """Logs a retrieval output to Rerun (file, local viewer or web viewer).
 
@@ -717,24 +844,26 @@ def run_inspect(opts: InspectOptions) -> InspectResult:
 
     t0 = time.perf_counter()
     opts.validate()
-    output = load_retrieval_output(resolve_output_root(opts.target, opts.root))
+    output, sources, lmap = _load_for_inspect(opts)
     table = output.table
     selection = parse_episode_selection(opts.episodes, table)
-    sources = load_source_datasets(output, opts.source_root, opts.expert_root)
-    lmap = latent_map(output.arrays["latents"], opts.latent_map)
-    views = episode_views(table, sources, selection)
+    views = episode_views(table, sources, selection, from_output=output.from_columns)
     interesting = [v for v in views if (table.step[v.rows] >= 0).any()] or views
     blueprint = make_blueprint(
         [camera_name(k) for k in camera_keys(sources[MAIN_SOURCE].dataset)],
         interesting[0].timeline if interesting else None,
-        lmap.description,
+        None if lmap is None else lmap.description,
         output.report,
+        num_steps=max(table.num_steps, len(table.criterion)),
     )
     rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
     sink, grpc_uri = _open_sink(rec, opts, blueprint)
     logger_ = _Logger(rec, output, sources, lmap, opts.jpeg_quality)
     name = output.report.get("output", {}).get("repo_id") or output.root.name
-    rec.send_recording_name(f"{name} ({criterion_names(output.report)[1]}={output.table.threshold:g})")
+    if output.from_columns:
+        rec.send_recording_name(f"{name} (from its sbr.* columns)")
+    else:
+        rec.send_recording_name(f"{name} ({criterion_names(output.report)[1]}={output.table.threshold:g})")
     logger_.log_static(views)
     images = 0
     for i, view in enumerate(views):

@@ -236,8 +236,26 @@ class RetrieveOptions:
         Flag("--output-root", OUTPUT, "Folder of the new dataset. Default <root>_sbr, or the LeRobot cache."),
     )
     force: bool = _option(False, Flag("--force", OUTPUT, "Replace an existing output folder."))
+    reencode: bool = _option(
+        False,
+        Flag(
+            "--reencode",
+            OUTPUT,
+            "Decode and re-encode every output frame (default: point the output's episodes at ranges of "
+            "the source's video files, hard-linked or copied, so no frame is decoded or re-encoded).",
+        ),
+    )
     dry_run: bool = _option(
         False, Flag("--dry-run", OUTPUT, "Print what each --delta retrieves; write nothing.")
+    )
+    for_unweighted_policy: bool = _option(
+        False,
+        Flag(
+            "--for-unweighted-policy",
+            OUTPUT,
+            "Write only retrieved frames (no weight-0 context frames, segments split at holes), for policies "
+            "that ignore sbr.weight (act, diffusion, ...); --context-before/--context-after are then unused.",
+        ),
     )
     push_to_hub: bool = _option(False, Flag("--push-to-hub", OUTPUT, "Upload the new dataset to the hub."))
     private: bool = _option(False, Flag("--private", OUTPUT, "--push-to-hub: create a private hub repo."))

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_sbr import __version__
-from lerobot_sbr.constants import EXPERT_STEP, REPORT_NAME
+from lerobot_sbr.constants import EXPERT_STEP, REPORT_NAME, WEIGHTED_POLICIES
 from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
+from lerobot_sbr.datasets.dataset_card import push_card, push_to_hub_kwargs, write_card
 from lerobot_sbr.datasets.reading import (
     SourceData,
     check_same_features,
@@ -33,18 +34,18 @@ from lerobot_sbr.datasets.retrieval_output import (
     MAIN_SOURCE,
     RetrievalArrays,
     RetrievalReport,
-    card_description,
 )
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
-from lerobot_sbr.engine.segments import Segment, group_segments, segment_frame_labels
+from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
 from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
 from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
 from lerobot_sbr.retrieve.config import RetrieveOptions
+from lerobot_sbr.retrieve.output_order import order_output_episodes, output_episode_numbers
 from lerobot_sbr.versions import package_versions
 
 logger = logging.getLogger(__name__)
@@ -214,7 +215,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     outcome.output_repo_id, outcome.output_root = target
     result = results[opts.deltas[0]]
     episodes, outcome.segments = handle_output_episodes(pool, result, opts)
-    _add_output_to_report(report, pool, result, episodes, outcome.segments, target)
+    _add_output_to_report(report, pool, result, episodes, outcome.segments, target, opts)
     arrays = _frame_arrays(pool, latents, result, opts.deltas[0])
     handle_write(target, pool, episodes, report, arrays, opts, timings, started)
     if opts.push_to_hub:
@@ -414,6 +415,8 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "context_before": opts.context_before,
         "context_after": opts.context_after,
         "device": opts.device,
+        "for_unweighted_policy": opts.for_unweighted_policy,
+        "reencode": opts.reencode,
     }
 
 
@@ -438,11 +441,12 @@ def _check_retrieved(result: SearchResult, opts: RetrieveOptions) -> None:
 def handle_output_episodes(
     pool: Pool, result: SearchResult, opts: RetrieveOptions
 ) -> tuple[list[OutputEpisode], list[Segment]]:
-    """The episodes to write: every expert episode whole (weight 1), then each retrieved segment with its
-    context padding (weights γ^step, 0 for context).
+    """The episodes to write: every expert episode whole (weight 1) and each retrieved segment with its
+    context padding (weights γ^step, 0 for context), interleaved by :func:`order_output_episodes` so a
+    fractional split keeps both kinds.
 
     Returns:
-        The output episodes in order and the retrieved segments (one output episode each, after the experts).
+        The output episodes in order and the retrieved segments (one output episode each).
     """
     _check_retrieved(result, opts)
     experts, name = pool.experts, SOURCE_NAMES[pool.expert_source]
@@ -459,6 +463,14 @@ def handle_output_episodes(
     step_by_frame: dict[int, dict[int, int]] = {}
     for row in np.flatnonzero(result.retrieved):
         step_by_frame.setdefault(int(episode[row]), {})[int(frame[row])] = int(result.step[row])
+    padded_frames = sum(seg.length for seg in segments)
+    if opts.for_unweighted_policy:
+        segments = retrieved_runs(segments, step_by_frame)
+        logger.info(
+            "--for-unweighted-policy: %d context frame(s) left out, %d segment(s) after splitting at holes",
+            padded_frames - sum(seg.length for seg in segments),
+            len(segments),
+        )
     for seg in segments:
         _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
         episodes.append(
@@ -473,7 +485,7 @@ def handle_output_episodes(
                 kind="retrieved",
             )
         )
-    return episodes, segments
+    return order_output_episodes(episodes), segments
 
 
 def _add_output_to_report(
@@ -483,18 +495,21 @@ def _add_output_to_report(
     episodes: list[OutputEpisode],
     segments: list[Segment],
     target: tuple[str, Path],
+    opts: RetrieveOptions,
 ) -> None:
-    """Adds what the output holds to ``report``: segments, expert episodes, per-episode counts, totals."""
-    num_experts = len(pool.expert_episodes)
-    report.segments = [{"output_episode": num_experts + i, **seg.to_dict()} for i, seg in enumerate(segments)]
+    """Adds what the output holds to ``report``: segments, expert episodes, per-episode counts, totals, and
+    which policies use the weights (with ``--for-unweighted-policy``, what leaving context out costs)."""
+    expert_at, segment_at = output_episode_numbers(episodes)
+    report.segments = [{"output_episode": segment_at[i], **seg.to_dict()} for i, seg in enumerate(segments)]
+    experts = [e for e in episodes if e.kind == "expert"]
     report.expert_output_episodes = [
         {
-            "output_episode": i,
+            "output_episode": expert_at[i],
             "source": e.source_name,
             "source_episode": int(e.source_episode),
             "length": e.length,
         }
-        for i, e in enumerate(episodes[:num_experts])
+        for i, e in enumerate(experts)
     ]
     report.per_source_episode = _per_episode_counts(result, pool.episode_index[pool.imperfect_rows], segments)
     report.output = {
@@ -502,7 +517,16 @@ def _add_output_to_report(
         "root": str(target[1]),
         "num_episodes": len(episodes),
         "num_frames": int(sum(e.length for e in episodes)),
+        "weighted_policies": list(WEIGHTED_POLICIES),
+        "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
+        "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
     }
+    if opts.for_unweighted_policy:
+        report.output["unweighted_cost"] = (
+            "no weight-0 context frames: the last frames of each segment train with padded action chunks "
+            "(action_is_pad), there is no observation history before a segment, and retrieved frames count "
+            "as much as expert frames (γ^k is not applied by a policy that ignores sbr.weight)."
+        )
 
 
 def _frame_arrays(pool: Pool, latents: np.ndarray, result: SearchResult, delta: float) -> RetrievalArrays:
@@ -549,14 +573,14 @@ def handle_write(
     repo_id, root = target
     written = time.perf_counter()
     with staged_output(root, opts.force, _CREATED_PARENTS.pop(root, [])) as stage:
-        dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress)
+        dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress, reencode=opts.reencode)
         timings["write"] = time.perf_counter() - written
         timings["total"] = time.perf_counter() - started
         report.timings_s = _rounded(timings)
         report.save(stage)
         arrays.save(stage)
         write_report_figures(stage, report, arrays)
-        _write_card(stage, dataset, report)
+        write_card(stage, report, dataset.meta.info, report.output["repo_id"])
     logger.debug("Wrote %d episodes of %s to %s", len(episodes), repo_id, root)
 
 
@@ -571,12 +595,8 @@ def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: Retriev
     repo_id, root = target
     try:
         dataset = LeRobotDataset(repo_id, root=root)
-        dataset.push_to_hub(
-            branch=opts.branch,
-            private=opts.private,
-            tags=["lerobot-sbr", "sbr"],
-            dataset_description=card_description(report),
-        )
+        dataset.push_to_hub(branch=opts.branch, private=opts.private, **push_to_hub_kwargs(report))
+        push_card(root, repo_id, opts.branch)
     except Exception as e:  # huggingface_hub raises many kinds: offline, HTTP, auth, repo errors
         hint = (
             "unset HF_HUB_OFFLINE and retry"
@@ -637,17 +657,18 @@ def _versions() -> dict:
     }
 
 
-def _write_card(root: Path, dataset, report: RetrievalReport) -> None:
-    from lerobot.datasets import create_lerobot_dataset_card
-
-    card = create_lerobot_dataset_card(
-        tags=["lerobot-sbr", "sbr", "behavior-retrieval"],
-        dataset_info=dataset.meta.info,
-        license="apache-2.0",
-        repo_id=report.output["repo_id"],
-        dataset_description=card_description(report),
+def weights_line(unweighted: bool) -> str:
+    """Which policies train with ``sbr.weight``: for the summary and the dataset card."""
+    types = ", ".join(WEIGHTED_POLICIES)
+    if unweighted:
+        return (
+            f"Weights: written for {types}; this unweighted flavour holds no weight-0 frames, so any policy "
+            "type trains on it."
+        )
+    return (
+        f"Weights: {types} train with sbr.weight; other policy types ignore it and would train on the "
+        "weight-0 context frames too (retrieve with --for-unweighted-policy for them)."
     )
-    card.save(root / "README.md")
 
 
 def summary_lines(outcome: RetrieveOutcome) -> list[str]:
@@ -671,8 +692,10 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
             f"Wrote {out['num_episodes']} episodes ({out['num_frames']} frames) to {outcome.output_root} "
             f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"
         )
+        lines.append(weights_line(out.get("flavour") == "unweighted"))
+        policy = "act" if out.get("flavour") == "unweighted" else "act_sbr"
         lines.append(
             f"Next: lerobot-train --dataset.repo_id={outcome.output_repo_id} "
-            f"--dataset.root={outcome.output_root} --policy.type=act --policy.push_to_hub=false"
+            f"--dataset.root={outcome.output_root} --policy.type={policy} --policy.push_to_hub=false"
         )
     return lines

@@ -1,4 +1,4 @@
-"""Generated datasets and simulated benchmarks (MetaWorld needs ``.[sim]``: metaworld 3.1.1, mujoco 3.3.0).
+"""Generated datasets and simulated benchmarks (MetaWorld needs ``.[sim]``: metaworld 3.0-3.1, mujoco 3.3.0).
 
 - :mod:`lerobot_sbr.sim.toy_reach`: the embedded toy-reach dataset (a 2-D point arm; no simulator needed).
 - :mod:`lerobot_sbr.sim.command`: ``lerobot-sbr make-dataset toy-reach|metaworld``.

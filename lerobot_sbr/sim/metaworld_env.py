@@ -263,9 +263,10 @@ class SbrMetaWorldEnvConfig(EnvConfig):
 
         Sub-envs freeze once their episode ends (LeRobot's ``FreezeAfterEpisodeEnd``), so a finished copy
         costs nothing while the others run. Asynchronous envs (``--eval.use_async_envs``, n_envs > 1) start
-        their workers lazily, one task at a time, as LeRobot's metaworld env does.
+        their workers lazily, one task at a time (:class:`LazyAsyncVectorEnv`), as LeRobot's metaworld env
+        does.
         """
-        from lerobot.envs.utils import _LazyAsyncVectorEnv, freeze_after_episode_end
+        from lerobot.envs.utils import freeze_after_episode_end
 
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}.")
@@ -275,7 +276,7 @@ class SbrMetaWorldEnvConfig(EnvConfig):
         for task in self.tasks:
             fns = [partial(SbrMetaWorldGymEnv, task=task, **self.gym_kwargs) for _ in range(n_envs)]
             if use_async_envs and n_envs > 1:
-                out[task] = {0: _LazyAsyncVectorEnv(fns)}
+                out[task] = {0: LazyAsyncVectorEnv([freeze_after_episode_end(fn) for fn in fns])}
             else:
                 out[task] = {
                     0: gym.vector.SyncVectorEnv(
@@ -284,6 +285,68 @@ class SbrMetaWorldEnvConfig(EnvConfig):
                     )
                 }
         return out
+
+
+class LazyAsyncVectorEnv:
+    """A ``gym.vector.AsyncVectorEnv`` whose worker processes start on first use.
+
+    ``lerobot-eval`` creates every task's vector env up front and evaluates the tasks one after another;
+    starting all workers at once would hold tasks x n_envs processes (and their renderers). Spaces and
+    metadata come from one env built here and closed at once. Our own class rather than LeRobot's private
+    ``lerobot.envs.utils._LazyAsyncVectorEnv``, which may change without notice.
+    """
+
+    def __init__(self, env_fns: list):
+        """Args: ``env_fns``: zero-argument env factories (already wrapped to freeze at episode end)."""
+        self._env_fns = list(env_fns)
+        self._env: gym.vector.AsyncVectorEnv | None = None
+        self.num_envs = len(self._env_fns)
+        probe = self._env_fns[0]()
+        try:
+            self.single_observation_space = probe.observation_space
+            self.single_action_space = probe.action_space
+            self.metadata = probe.metadata
+        finally:
+            probe.close()
+        self.observation_space = self.single_observation_space
+        self.action_space = self.single_action_space
+
+    def _started(self) -> gym.vector.AsyncVectorEnv:
+        if self._env is None:
+            self._env = gym.vector.AsyncVectorEnv(
+                self._env_fns,
+                context="forkserver",
+                shared_memory=True,
+                autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
+            )
+        return self._env
+
+    @property
+    def unwrapped(self) -> LazyAsyncVectorEnv:
+        """The env itself (what ``lerobot-eval`` reads attributes from)."""
+        return self
+
+    def reset(self, **kwargs):
+        """Starts the workers if needed and resets every copy."""
+        return self._started().reset(**kwargs)
+
+    def step(self, actions):
+        """Steps every copy."""
+        return self._started().step(actions)
+
+    def call(self, name: str, *args, **kwargs):
+        """Calls a method of every copy."""
+        return self._started().call(name, *args, **kwargs)
+
+    def get_attr(self, name: str):
+        """An attribute of every copy."""
+        return self._started().get_attr(name)
+
+    def close(self) -> None:
+        """Stops the workers (nothing to do when they never started)."""
+        if self._env is not None:
+            self._env.close()
+            self._env = None
 
 
 if GYM_ID not in gym.registry:

@@ -13,7 +13,7 @@ What the dataset generator (:mod:`lerobot_sbr.sim.metaworld_data`) and the ``sbr
   than MetaWorld's defaults). Headless rendering uses ``MUJOCO_GL`` (default ``egl`` here; ``osmesa``
   works too), which must be set before MuJoCo is imported.
 
-Fidelity notes: metaworld 3.1.1 with mujoco 3.3.0 (mujoco 4.x crashes every MetaWorld env).
+Fidelity notes: metaworld 3.0.0-3.1.x with mujoco 3.3.0 (mujoco 4.x crashes every MetaWorld env).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ assert len(ENV_STATE_NAMES) == ENV_STATE_DIM
 os.environ.setdefault("MUJOCO_GL", DEFAULT_MUJOCO_GL)
 
 SIM_PACKAGES = ("metaworld", "mujoco")
-INSTALL_HINT = "install the simulation extra: pip install -e '.[sim]' (metaworld==3.1.1, mujoco==3.3.0)"
+INSTALL_HINT = "install the simulation extra: pip install -e '.[sim]' (metaworld 3.0.0-3.1.x, mujoco==3.3.0)"
 
 
 def import_metaworld() -> Any:
@@ -79,7 +79,7 @@ def import_metaworld() -> Any:
     except ImportError as e:
         raise SBRError(f"MuJoCo is not installed ({e}); {INSTALL_HINT}.") from e
     if int(mujoco.__version__.split(".")[0]) >= 4:
-        raise SBRError(f"mujoco {mujoco.__version__} crashes MetaWorld 3.1.1; {INSTALL_HINT}.")
+        raise SBRError(f"mujoco {mujoco.__version__} crashes MetaWorld; {INSTALL_HINT}.")
     try:
         return importlib.import_module("metaworld")
     except ImportError as e:

@@ -106,12 +106,12 @@ def test_output_has_every_source_feature_and_the_sbr_columns(main_out, main_src)
 
 
 @pytest.mark.slow
-def test_expert_episodes_come_first_whole_with_weight_one(main_run, main_cols):
+def test_expert_episodes_are_written_whole_with_weight_one(main_run, main_cols):
     report = main_run.report
     assert report["expert_episodes"] == [0, 1, 2]
     ep = main_cols["episode_index"][:, 0]
-    for out_ep, src_ep in enumerate([0, 1, 2]):
-        rows = ep == out_ep
+    for entry in report["expert_output_episodes"]:
+        rows, src_ep = ep == entry["output_episode"], entry["source_episode"]
         assert rows.sum() == 30
         assert (main_cols["sbr.source_episode"][rows, 0] == src_ep).all()
         np.testing.assert_array_equal(main_cols["sbr.source_frame"][rows, 0], np.arange(30))
@@ -129,7 +129,8 @@ def test_retrieved_episodes_follow_the_report_segments(main_run, main_cols):
     assert segments, "the fixture's δ must retrieve something"
     ep = main_cols["episode_index"][:, 0]
     assert sorted(set(ep.tolist())) == list(range(3 + len(segments)))
-    assert [s["output_episode"] for s in segments] == list(range(3, 3 + len(segments)))
+    experts = [e["output_episode"] for e in report["expert_output_episodes"]]
+    assert sorted([s["output_episode"] for s in segments] + experts) == list(range(3 + len(segments)))
     for seg in segments:
         rows = ep == seg["output_episode"]
         assert seg["source_episode"] in report["imperfect_episodes"]
@@ -348,9 +349,9 @@ def test_expert_repo_id_takes_the_experts_from_a_second_dataset(expert_repo_run)
     step = cols["sbr.step"][:, 0]
     is_expert = step == -1
     assert is_expert.sum() == 90
-    assert (cols["episode_index"][is_expert, 0] < 3).all() and (
-        cols["episode_index"][~is_expert, 0] >= 3
-    ).all()
+    experts = {e["output_episode"] for e in report["expert_output_episodes"]}
+    assert set(np.unique(cols["episode_index"][is_expert, 0]).tolist()) == experts
+    assert not experts & set(np.unique(cols["episode_index"][~is_expert, 0]).tolist())
     assert (step[~is_expert] >= 0).any()
     for src, mask in ((expert_src, is_expert), (main_src, ~is_expert)):
         starts = episode_starts(src)
@@ -364,7 +365,10 @@ def test_expert_repo_id_takes_the_experts_from_a_second_dataset(expert_repo_run)
         for key in PLAIN_KEYS:
             np.testing.assert_array_equal(cols[key][mask], src_cols[key][rows], err_msg=key)
     # The experts' video frames come from the expert dataset's videos, the others from the main one's.
-    assert assert_video_matches_source(out, expert_src, 1) == 7
+    assert (
+        assert_video_matches_source(out, expert_src, report["expert_output_episodes"][1]["output_episode"])
+        == 7
+    )
     longest = max(report["segments"], key=lambda seg: seg["end"] - seg["start"])
     assert_video_matches_source(out, main_src, longest["output_episode"])
 
@@ -417,8 +421,8 @@ def test_expert_success_key_selects_the_successful_episodes(cli, fast_args, toy_
     expert = cols["sbr.step"][:, 0] == -1
     assert sorted(set(cols["sbr.source_episode"][expert, 0].tolist())) == successful
     # Every expert output episode ends in success; retrieved frames come from the other episodes.
-    for out_ep in range(len(successful)):
-        rows = np.flatnonzero(cols["episode_index"][:, 0] == out_ep)
+    for entry in report["expert_output_episodes"]:
+        rows = np.flatnonzero(cols["episode_index"][:, 0] == entry["output_episode"])
         assert bool(cols["next.success"][rows[-1], 0])
     assert not set(cols["sbr.source_episode"][~expert, 0].tolist()) & set(successful)
     assert tree_hashes(toy_plain.root) == toy_plain.hashes
@@ -470,3 +474,38 @@ def test_force_replaces_a_folder_that_is_not_a_dataset(cli, fast_args, toy_plain
     assert not (out / "stale.txt").exists()
     assert (out / "sbr_report.json").exists() and (out / "meta" / "info.json").exists()
     assert leftovers(out) == [out]
+
+
+# ------------------------------------------------------------------------------------------------------
+# --for-unweighted-policy
+# ------------------------------------------------------------------------------------------------------
+
+
+def test_unweighted_flavour_writes_only_retrieved_frames(cli, fast_args, toy_plain, tmp_path):
+    args = ["retrieve", *toy_plain.args(), "--expert-episodes", "0-2", "--delta", "0.9", *fast_args]
+    weighted = cli([*args, "--output-root", tmp_path / "weighted"])
+    unweighted = cli([*args, "--output-root", tmp_path / "unweighted", "--for-unweighted-policy"])
+    assert weighted.rc == 0 and unweighted.rc == 0, weighted.err + unweighted.err
+    assert "--policy.type=act_sbr" in weighted.out and "act_sbr, diffusion_sbr, baku_sbr" in weighted.out
+    assert "--policy.type=act " in unweighted.out and "unweighted flavour" in unweighted.out
+    cols = {}
+    for name in ("weighted", "unweighted"):
+        ds = load(f"{TOY_REPO_ID}_sbr", tmp_path / name)
+        cols[name] = columns(ds, ["sbr.weight", "sbr.step", "sbr.source_episode", "sbr.source_frame"])
+    w = cols["weighted"]["sbr.weight"][:, 0]
+    assert (w == 0).any(), "the weighted output has context frames, so the comparison means something"
+    assert (cols["unweighted"]["sbr.weight"][:, 0] > 0).all()
+
+    # The same retrieved frames, with the same steps: only the weight-0 frames are left out.
+    def retrieved(c):
+        keep = c["sbr.step"][:, 0] >= 0
+        keys = ("sbr.source_episode", "sbr.source_frame", "sbr.step")
+        return sorted(zip(*(c[k][keep, 0].tolist() for k in keys), strict=True))
+
+    assert retrieved(cols["unweighted"]) == retrieved(cols["weighted"])
+    report = json.loads((tmp_path / "unweighted" / "sbr_report.json").read_text())
+    assert report["output"]["flavour"] == "unweighted" and report["output"]["context_frames"] == 0
+    assert "unweighted_cost" in report["output"]
+    for seg in report["segments"]:
+        assert seg["start"] == seg["first_retrieved"] and seg["end"] == seg["last_retrieved"]
+        assert seg["num_retrieved"] == seg["end"] - seg["start"] + 1

@@ -155,3 +155,20 @@ def test_segment_properties(seed, lengths, p, context_before, context_after, gam
     # Every retrieved frame is in exactly one segment, and no frame is written twice.
     assert all(covered.get(key) == 1 for key in retrieved)
     assert all(v == 1 for v in covered.values())
+
+
+def test_retrieved_runs_drop_context_and_split_at_holes():
+    from lerobot_sbr.engine.segments import retrieved_runs
+
+    step = np.array([-1, 0, 1, -1, 2, -1, -1, -1, -1, 0])
+    ep = np.zeros(10, int)
+    frames = np.arange(10)
+    segments = group_segments(step, {0: 10}, ep, frames, context_before=1, context_after=2)
+    by_frame = {0: {int(f): int(s) for f, s in zip(frames, step, strict=True) if s >= 0}}
+    runs = retrieved_runs(segments, by_frame)
+    assert [(r.start, r.end, r.num_retrieved, r.steps) for r in runs] == [
+        (1, 2, 2, (0, 1)),
+        (4, 4, 1, (2,)),
+        (9, 9, 1, (0,)),
+    ]
+    assert all(r.start == r.first_retrieved and r.end == r.last_retrieved for r in runs)

@@ -3,6 +3,7 @@
 import json
 
 from conftest import FAST_ARGS, run_cli
+from huggingface_hub import DatasetCard
 from lerobot.datasets import LeRobotDataset
 
 
@@ -13,6 +14,10 @@ def test_push_to_hub_uploads_the_written_dataset_with_its_card(toy_plain, tmp_pa
         calls.append({"repo_id": self.repo_id, "root": self.root, **kwargs})
 
     monkeypatch.setattr(LeRobotDataset, "push_to_hub", record)
+    cards = []
+    monkeypatch.setattr(
+        DatasetCard, "push_to_hub", lambda self, repo_id, **kw: cards.append((repo_id, str(self), kw))
+    )
     out = tmp_path / "pushed"
     result = run_cli(
         [
@@ -38,6 +43,9 @@ def test_push_to_hub_uploads_the_written_dataset_with_its_card(toy_plain, tmp_pa
     assert "state-based behavior retrieval" in call["dataset_description"]
     assert f"δ={report['parameters']['delta']}" in call["dataset_description"]
     assert "lerobot-sbr" in call["tags"]
+    # Our card goes up after LeRobot's regenerated one, with its tags and the source datasets.
+    assert len(cards) == 1 and cards[0][0] == "me/pushed_sbr"
+    assert "behavior-retrieval" in cards[0][1] and "source_datasets" in cards[0][1]
 
 
 def test_no_push_without_the_flag(toy_plain, tmp_path, monkeypatch):

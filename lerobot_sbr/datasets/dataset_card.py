@@ -1,0 +1,202 @@
+"""The dataset card (``README.md``) of a retrieval output, and what ``push_to_hub`` needs to keep it.
+
+LeRobot's :func:`lerobot.datasets.utils.create_lerobot_dataset_card` puts only ``license`` and ``tags`` into
+the card's metadata, and :meth:`LeRobotDataset.push_to_hub` regenerates the card with it (default licence
+apache-2.0, no tags of ours). This module:
+
+- builds the full card (:func:`sbr_dataset_card`): LeRobot's template and metadata plus ``source_datasets``,
+  ``pretty_name``, ``size_categories``, the licence of the source dataset's own card, the paper, a citation
+  and the two report figures;
+- gives the keyword arguments for ``push_to_hub`` (:func:`push_to_hub_kwargs`) so the card it regenerates
+  keeps our tags, licence, description, paper and citation, and re-uploads the full card afterwards
+  (:func:`push_card`) so the metadata LeRobot's card has no slot for survives too.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Mapping
+from pathlib import Path
+
+from lerobot_sbr.constants import LATENT_MAP_FIGURE, REPORT_NAME, SIMILARITY_FIGURE
+
+logger = logging.getLogger(__name__)
+
+CARD_NAME = "README.md"
+TAGS = ["lerobot-sbr", "sbr", "behavior-retrieval"]
+UNKNOWN_LICENSE = "unknown"
+HOMEPAGE = "https://github.com/huggingface/lerobot"  # the library the output is a dataset of
+PAPER_TITLE = "Robust Offline Imitation Learning Through State-level Trajectory Stitching"
+PAPER_AUTHORS = [
+    "Shuze Wang",
+    "Yunpeng Mei",
+    "Hongjie Cao",
+    "Yetian Yuan",
+    "Gang Wang",
+    "Jian Sun",
+    "Jie Chen",
+]
+PAPER_VIDEOS = "https://www.youtube.com/playlist?list=PLUzaZQK4aUT3SER8YY-T_dBnE_ZS9_9_w"
+# Hub convention (number of rows = frames).
+_SIZE_CATEGORIES = [
+    (1_000, "n<1K"),
+    (10_000, "1K<n<10K"),
+    (100_000, "10K<n<100K"),
+    (1_000_000, "100K<n<1M"),
+    (10_000_000, "1M<n<10M"),
+    (100_000_000, "10M<n<100M"),
+]
+
+
+def size_category(num_frames: int) -> str:
+    """The hub's ``size_categories`` value for a dataset of ``num_frames`` rows."""
+    for bound, name in _SIZE_CATEGORIES:
+        if num_frames < bound:
+            return name
+    return "n>100M"
+
+
+def card_license(root: str | Path | None) -> str | None:
+    """The ``license`` of a dataset's own card (``README.md`` front matter), or None without one."""
+    if root is None:
+        return None
+    path = Path(root) / CARD_NAME
+    try:
+        text = path.read_text()
+    except OSError:
+        return None
+    front = re.match(r"^---\s*\n(.*?)\n---", text, flags=re.S)
+    if front is None:
+        return None
+    import yaml
+
+    try:
+        data = yaml.safe_load(front.group(1)) or {}
+    except yaml.YAMLError as e:
+        logger.warning("The card of %s has unreadable metadata (%s); its licence is unknown.", root, e)
+        return None
+    value = data.get("license") if isinstance(data, dict) else None
+    return str(value) if value else None
+
+
+def output_license(report: Mapping) -> tuple[str, str]:
+    """The output's licence (that of its source datasets' cards) and a sentence saying where it is from.
+
+    Returns ``unknown`` when no source card states one, ``other`` when the source and a separate expert
+    dataset state different ones.
+    """
+    entries = [report["source"]] + ([report["expert_source"]] if report.get("expert_source") else [])
+    found = {e.get("repo_id"): card_license(e.get("root")) for e in entries}
+    stated = {lic for lic in found.values() if lic}
+    if not stated:
+        return UNKNOWN_LICENSE, (
+            "The source dataset's card states no licence, so this one is `unknown`: check the source's terms "
+            "before you share it."
+        )
+    if len(stated) > 1:
+        listed = ", ".join(f"`{repo}`: {lic or 'none stated'}" for repo, lic in found.items())
+        return "other", f"The source datasets have different licences ({listed}); this output is under both."
+    license_id = stated.pop()
+    return license_id, f"Licence `{license_id}`, that of the source dataset's card."
+
+
+def citation_bibtex() -> str:
+    """BibTeX of the SBR paper."""
+    return (
+        "@misc{wang_sbr_trajectory_stitching,\n"
+        f"  title  = {{{PAPER_TITLE}}},\n"
+        f"  author = {{{' and '.join(PAPER_AUTHORS)}}},\n"
+        f"  note   = {{Videos: {PAPER_VIDEOS}}}\n"
+        "}"
+    )
+
+
+def paper_line() -> str:
+    """The card's **Paper** entry."""
+    return f"{', '.join(PAPER_AUTHORS)}: *{PAPER_TITLE}* ([videos]({PAPER_VIDEOS}))"
+
+
+def card_description(report: Mapping, with_figures: bool = True) -> str:
+    """Markdown text of the dataset card: how the dataset was made (and the report figures)."""
+    p = report["parameters"]
+    s = report["search"][str(p["delta"])]
+    n_exp, n_imp = len(report["expert_episodes"]), len(report["imperfect_episodes"])
+    out_repo = report.get("output", {}).get("repo_id")
+    text = (
+        "This dataset was made by lerobot-sbr's state-based behavior retrieval (SBR) from "
+        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole, plus "
+        f"{len(report.get('segments', []))} segments retrieved from {n_imp} imperfect "
+        "episodes by a backward search through a learned world-model latent space.\n\n"
+        f"- Encoder: `{p['encoder']}`; search `{p['search']}` with δ={p['delta']}, K={p['k']}, "
+        f"γ={p['gamma']} (latent radius {s['radius']:.4g}); retrieved frames per step: "
+        f"{s['retrieved_per_step']}.\n"
+        f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
+        "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
+        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`.\n"
+        f"- Full parameters, counts and segments: `{REPORT_NAME}`.\n"
+        f"- {output_license(report)[1]}\n\n"
+        f"Train on it with `lerobot-train --dataset.repo_id={out_repo} --policy.type=baku_sbr` "
+        "(the `baku_sbr` policy reads `sbr.weight`)."
+    )
+    if with_figures:
+        text += (
+            "\n\n### What was retrieved\n\n"
+            "![F over time for sampled imperfect episodes, retrieved frames shaded by step]"
+            f"({SIMILARITY_FIGURE})"
+            f"\n\n![Latents of every frame in 2-D, retrieved frames coloured by step]({LATENT_MAP_FIGURE})"
+        )
+    return text
+
+
+def push_to_hub_kwargs(report: Mapping) -> dict:
+    """Keyword arguments of ``LeRobotDataset.push_to_hub`` that make the card it regenerates keep our tags,
+    the source's licence, the description, the paper and the citation (LeRobot passes the rest of its
+    keyword arguments to the card template)."""
+    return {
+        "tags": list(TAGS),
+        "license": output_license(report)[0],
+        "dataset_description": card_description(report),
+        "url": HOMEPAGE,
+        "paper": paper_line(),
+        "citation_bibtex": citation_bibtex(),
+    }
+
+
+def sbr_dataset_card(report: Mapping, dataset_info, repo_id: str):
+    """The full card of a retrieval output (a ``huggingface_hub.DatasetCard``).
+
+    Args:
+        report: The retrieval report (``source``, ``parameters``, ``search``, ``output``...).
+        dataset_info: The output's ``meta.info`` (shown as the dataset structure).
+        repo_id: The output's repo id.
+    """
+    from huggingface_hub import DatasetCard
+    from lerobot.datasets import create_lerobot_dataset_card
+
+    kwargs = push_to_hub_kwargs(report)
+    card = create_lerobot_dataset_card(dataset_info=dataset_info, repo_id=repo_id, **kwargs)
+    data = card.data
+    sources = [report["source"]["repo_id"]]
+    if report.get("expert_source"):
+        sources.append(report["expert_source"]["repo_id"])
+    data.source_datasets = sources
+    data.pretty_name = f"SBR retrieval from {report['source']['repo_id']}"
+    data.size_categories = [size_category(int(report.get("output", {}).get("num_frames", 0)))]
+    return DatasetCard(f"---\n{data.to_yaml()}\n---\n{card.text}")
+
+
+def write_card(folder: str | Path, report: Mapping, dataset_info, repo_id: str) -> Path:
+    """Writes the card to ``folder/README.md``; returns its path."""
+    path = Path(folder) / CARD_NAME
+    sbr_dataset_card(report, dataset_info, repo_id).save(path)
+    return path
+
+
+def push_card(root: str | Path, repo_id: str, branch: str | None = None) -> None:
+    """Uploads the card written beside the output, after ``push_to_hub`` replaced it with LeRobot's."""
+    from huggingface_hub import DatasetCard
+
+    DatasetCard.load(Path(root) / CARD_NAME).push_to_hub(
+        repo_id=repo_id, repo_type="dataset", revision=branch
+    )

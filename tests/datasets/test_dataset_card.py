@@ -1,0 +1,126 @@
+"""The dataset card of a retrieval output: metadata, licence from the source, paper, figures, and what
+survives ``LeRobotDataset.push_to_hub`` (run offline against a fake hub client)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from lerobot_sbr.constants import LATENT_MAP_FIGURE, SIMILARITY_FIGURE
+from lerobot_sbr.datasets import dataset_card
+from lerobot_sbr.datasets.dataset_card import (
+    PAPER_TITLE,
+    TAGS,
+    card_license,
+    output_license,
+    push_to_hub_kwargs,
+    sbr_dataset_card,
+    size_category,
+    write_card,
+)
+
+MISSING = "[More Information Needed]"
+
+
+def _source(tmp_path: Path, name: str, license_id: str | None) -> dict:
+    root = tmp_path / name
+    root.mkdir()
+    if license_id is not None:
+        (root / "README.md").write_text(f"---\nlicense: {license_id}\ntags:\n- LeRobot\n---\n\nA dataset.\n")
+    return {"repo_id": f"test/{name}", "root": str(root)}
+
+
+def _report(source: dict, expert_source: dict | None = None) -> dict:
+    return {
+        "source": source,
+        "expert_source": expert_source,
+        "expert_episodes": [0, 1],
+        "imperfect_episodes": [2, 3, 4],
+        "parameters": {
+            "delta": 0.95,
+            "k": 10,
+            "gamma": 0.9,
+            "encoder": "world_model",
+            "search": "trace",
+            "context_before": 0,
+            "context_after": 9,
+        },
+        "search": {"0.95": {"radius": 0.5, "retrieved_per_step": [3, 2]}},
+        "segments": [{"output_episode": 2}],
+        "output": {"repo_id": "test/out_sbr", "root": "/nowhere", "num_frames": 12_345, "num_episodes": 3},
+    }
+
+
+def test_size_categories_follow_the_hub_convention():
+    assert [size_category(n) for n in (0, 999, 1000, 12_345, 999_999, 5_000_000)] == [
+        "n<1K",
+        "n<1K",
+        "1K<n<10K",
+        "10K<n<100K",
+        "100K<n<1M",
+        "1M<n<10M",
+    ]
+
+
+def test_licence_comes_from_the_source_card(tmp_path):
+    assert card_license(_source(tmp_path, "mit", "mit")["root"]) == "mit"
+    assert card_license(_source(tmp_path, "none", None)["root"]) is None
+    assert output_license(_report(_source(tmp_path, "cc", "cc-by-4.0")))[0] == "cc-by-4.0"
+    assert output_license(_report(_source(tmp_path, "bare", None)))[0] == "unknown"
+    both = _report(_source(tmp_path, "a", "mit"), _source(tmp_path, "b", "apache-2.0"))
+    assert output_license(both)[0] == "other"
+
+
+def test_card_has_metadata_paper_citation_and_figures(tmp_path):
+    report = _report(_source(tmp_path, "src", "mit"), _source(tmp_path, "experts", "mit"))
+    path = write_card(tmp_path, report, None, "test/out_sbr")
+    card = sbr_dataset_card(report, None, "test/out_sbr")
+    data = card.data.to_dict()
+    assert data["license"] == "mit"
+    assert data["source_datasets"] == ["test/src", "test/experts"]
+    assert data["pretty_name"] == "SBR retrieval from test/src"
+    assert data["size_categories"] == ["10K<n<100K"]
+    assert set(TAGS) <= set(data["tags"]) and "LeRobot" in data["tags"]
+    text = path.read_text()
+    for line in ("- **Paper:**", "- **License:**", "- **Homepage:**"):
+        assert MISSING not in next(x for x in text.splitlines() if x.startswith(line))
+    assert PAPER_TITLE in text and "@misc{" in text
+    assert f"]({SIMILARITY_FIGURE})" in text and f"]({LATENT_MAP_FIGURE})" in text
+
+
+class _FakeHub:
+    """Stands in for ``huggingface_hub.HfApi`` in ``push_to_hub``: records calls, uploads nothing."""
+
+    calls: list[str] = []
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            _FakeHub.calls.append(name)
+
+        return call
+
+
+@pytest.mark.slow
+def test_tags_and_card_text_survive_push_to_hub(main_run, monkeypatch, tmp_path):
+    """``push_to_hub`` regenerates the card; with ``push_to_hub_kwargs`` it keeps ours, and ``push_card``
+    uploads the full card (with the metadata LeRobot's card has no slot for) afterwards."""
+    import lerobot.datasets.lerobot_dataset as lerobot_dataset
+    from huggingface_hub import DatasetCard
+    from lerobot.datasets import LeRobotDataset
+
+    pushed: list[DatasetCard] = []
+    monkeypatch.setattr(lerobot_dataset, "HfApi", _FakeHub)
+    monkeypatch.setattr(DatasetCard, "push_to_hub", lambda self, **kw: pushed.append(self))
+    report = main_run.report
+    dataset = LeRobotDataset(main_run.output_repo_id, root=main_run.output_root)
+    dataset.push_to_hub(tag_version=False, **push_to_hub_kwargs(report))
+    regenerated = pushed[-1]
+    assert set(TAGS) <= set(regenerated.data.tags)
+    assert regenerated.data.license == output_license(report)[0]
+    description = regenerated.text.split("## Dataset Structure")[0]
+    assert PAPER_TITLE in description and MISSING not in description
+    write_card(tmp_path, report, dataset.meta.info, dataset.repo_id)  # what retrieve writes beside the data
+    dataset_card.push_card(tmp_path, dataset.repo_id)
+    full = pushed[-1].data.to_dict()
+    assert full["source_datasets"] == [report["source"]["repo_id"]] and "behavior-retrieval" in full["tags"]
