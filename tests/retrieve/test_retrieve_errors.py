@@ -428,3 +428,15 @@ def test_root_dot_writes_next_to_the_dataset(cli, fast_args, copy_dataset, toy_p
     assert result.rc == 0, result.err
     assert (source.root.with_name(source.root.name + "_sbr") / "sbr_report.json").exists()
     assert tree_hashes(source.root) == source.hashes
+
+
+def test_the_demo_config_points_at_the_generated_dataset():
+    # `make demo` runs from the repo root; the config's paths are relative to its own folder.
+    from pathlib import Path
+
+    from lerobot_sbr.retrieve.config import read_config_file
+
+    repo = Path(__file__).resolve().parents[2]
+    values = read_config_file(repo / "configs" / "retrieve" / "toy_reach.json")
+    assert Path(values["root"]).resolve() == (repo / "data" / "generated" / "toy_reach").resolve()
+    assert Path(values["output_root"]).resolve() == (repo / "data" / "generated" / "toy_reach_sbr").resolve()
