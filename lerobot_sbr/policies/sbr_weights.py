@@ -187,6 +187,29 @@ class SbrWeightLookup:
         return weights
 
 
+def require_config(config: Any, config_class: type, policy_name: str) -> None:
+    """Raises ``ValueError`` when a weighted policy is given another policy type's config (a checkpoint of
+    another type), before the parent policy is built from it."""
+    if not isinstance(config, config_class):
+        article = "an" if policy_name[0] in "aeiou" else "a"
+        policy = config_class.__name__.removesuffix("Config") + "Policy"
+        raise ValueError(
+            f"{policy} needs {article} {policy_name} config, got one of type "
+            f"'{getattr(config, 'type', type(config).__name__)}'. Load the checkpoint with that policy's "
+            f"class (or LeRobot's make_policy), or train with --policy.type={policy_name}."
+        )
+
+
+def policy_weight_lookup(config: Any, dataset_meta: Any | None, policy_name: str) -> SbrWeightLookup:
+    """The weights a weighted policy trains with: none when ``config.use_sbr_weights`` is off, else the
+    column ``config.sbr_weight_key`` of the training dataset (or of ``config.sbr_weights_root``)."""
+    if not config.use_sbr_weights:
+        return SbrWeightLookup(policy_name=policy_name)
+    return SbrWeightLookup.from_dataset(
+        dataset_meta, config.sbr_weight_key, config.sbr_weights_root, policy_name=policy_name
+    )
+
+
 def _check_reduction(reduction: str) -> None:
     if reduction not in ("mean", "none"):
         raise ValueError(f"`reduction` must be 'mean' or 'none', got {reduction!r}.")

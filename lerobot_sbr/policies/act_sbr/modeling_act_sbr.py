@@ -16,7 +16,12 @@ from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import ACTION, OBS_IMAGES
 from torch import Tensor
 
-from lerobot_sbr.policies.sbr_weights import SbrWeightLookup, weighted_mean, weighted_token_mean
+from lerobot_sbr.policies.sbr_weights import (
+    policy_weight_lookup,
+    require_config,
+    weighted_mean,
+    weighted_token_mean,
+)
 
 from .configuration_act_sbr import ActSbrConfig
 
@@ -41,20 +46,9 @@ class ActSbrPolicy(ACTPolicy):
         dataset_meta: Any | None = None,
         **kwargs: Any,
     ):
-        if not isinstance(config, ActSbrConfig):
-            raise ValueError(
-                "ActSbrPolicy needs an act_sbr config, got one of type "
-                f"'{getattr(config, 'type', type(config).__name__)}'. Load the checkpoint with that policy's "
-                "class (or LeRobot's make_policy), or train with --policy.type=act_sbr."
-            )
+        require_config(config, ActSbrConfig, self.name)
         super().__init__(config)
-        self.sbr_weights = (
-            SbrWeightLookup.from_dataset(
-                dataset_meta, config.sbr_weight_key, config.sbr_weights_root, policy_name=self.name
-            )
-            if config.use_sbr_weights
-            else SbrWeightLookup(policy_name=self.name)
-        )
+        self.sbr_weights = policy_weight_lookup(config, dataset_meta, self.name)
 
     def forward(self, batch: dict[str, Any], reduction: str = "mean") -> tuple[Tensor, dict]:
         """Training loss of a (preprocessed) batch, SBR-weighted when the policy holds weights.

@@ -19,7 +19,7 @@ from lerobot.policies.diffusion.modeling_diffusion import DiffusionModel, Diffus
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from torch import Tensor
 
-from lerobot_sbr.policies.sbr_weights import SbrWeightLookup, weighted_token_mean
+from lerobot_sbr.policies.sbr_weights import policy_weight_lookup, require_config, weighted_token_mean
 
 from .configuration_diffusion_sbr import DiffusionSbrConfig
 
@@ -94,20 +94,9 @@ class DiffusionSbrPolicy(DiffusionPolicy):
         dataset_meta: Any | None = None,
         **kwargs: Any,
     ):
-        if not isinstance(config, DiffusionSbrConfig):
-            raise ValueError(
-                "DiffusionSbrPolicy needs a diffusion_sbr config, got one of type "
-                f"'{getattr(config, 'type', type(config).__name__)}'. Load the checkpoint with that policy's "
-                "class (or LeRobot's make_policy), or train with --policy.type=diffusion_sbr."
-            )
+        require_config(config, DiffusionSbrConfig, self.name)
         super().__init__(config)
-        self.sbr_weights = (
-            SbrWeightLookup.from_dataset(
-                dataset_meta, config.sbr_weight_key, config.sbr_weights_root, policy_name=self.name
-            )
-            if config.use_sbr_weights
-            else SbrWeightLookup(policy_name=self.name)
-        )
+        self.sbr_weights = policy_weight_lookup(config, dataset_meta, self.name)
 
     def batch_sbr_weights(self, batch: dict[str, Any]) -> Tensor | None:
         """The SBR weight of each sample, ``(B,)`` (a ``sbr.weight`` entry of the batch wins over the lookup
