@@ -192,7 +192,8 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     timings: dict[str, float] = {}
     with _timed(timings, "load"):
         pool = handle_load(opts)
-    with _timed(timings, "embed"):
+    _split_camera_time(timings, pool.camera_stats)
+    with _timed(timings, "world_model"):
         latents, training = handle_embed(pool, opts)
     results = handle_search(pool, latents, opts)
     timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
@@ -221,6 +222,14 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     if opts.push_to_hub:
         outcome.push_error = handle_push(target, report, opts)
     return outcome
+
+
+def _split_camera_time(timings: dict[str, float], camera_stats: dict) -> None:
+    """Moves the camera frames' decode and encode time out of ``load`` into phases of their own, so
+    ``timings_s`` reads load, decode, features, world_model, search, write, total."""
+    decode, encode = float(camera_stats.get("decode_s", 0.0)), float(camera_stats.get("encode_s", 0.0))
+    timings["load"] = max(0.0, timings["load"] - decode - encode)
+    timings["decode"], timings["features"] = decode, encode
 
 
 def handle_target(opts: RetrieveOptions) -> tuple[str, Path]:
