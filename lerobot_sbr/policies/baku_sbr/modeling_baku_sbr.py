@@ -23,12 +23,12 @@ from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
 from lerobot_sbr.frozen_encoders import resize_frames
+from lerobot_sbr.policies.sbr_weights import policy_weight_lookup
 
 from .augmentation import color_jitter, random_shift
 from .configuration_baku_sbr import BakuSbrConfig
 from .encoders import BakuResNetEncoder, R3MImageEncoder
 from .heads import DeterministicHead, GMMHead, mlp
-from .sbr_weights import read_sbr_weights
 from .task_embedding import TaskEmbedder
 from .trunk import GPTTrunk
 
@@ -70,12 +70,8 @@ class BakuSbrPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = BakuSbr(config, load_pretrained_backbone=not _LOADING_CHECKPOINT.get())
-        # A lookup table, not model state: a plain tensor (not a buffer), so it is neither saved, nor moved by
-        # `.to()`, nor broadcast by DDP; `batch_sbr_weights` keeps a copy on the batch's device.
-        self.sbr_weights = torch.empty(0)
-        self._sbr_weights_on_device = self.sbr_weights
-        self.sbr_weights_source: str | None = None
-        self._load_sbr_weights(dataset_meta)
+        # Not model state: neither saved, nor moved by `.to()`, nor broadcast by DDP (see SbrWeightLookup).
+        self.weight_lookup = policy_weight_lookup(config, dataset_meta, self.name)
         self.temporal_ensembler = (
             ACTTemporalEnsembler(config.temporal_ensemble_coeff, config.chunk_size)
             if config.temporal_ensemble_coeff is not None
@@ -96,27 +92,10 @@ class BakuSbrPolicy(PreTrainedPolicy):
     # SBR weights
     # --------------------------------------------------------------------------------------------------
 
-    def _load_sbr_weights(self, dataset_meta: Any | None) -> None:
-        config = self.config
-        if not config.use_sbr_weights:
-            return
-        root = config.sbr_weights_root
-        if root is None:
-            if dataset_meta is None or config.sbr_weight_key not in getattr(dataset_meta, "features", {}):
-                if dataset_meta is not None:
-                    logger.info(
-                        "The dataset has no '%s' column: baku_sbr trains unweighted.", config.sbr_weight_key
-                    )
-                return
-            root = dataset_meta.root
-        weights = torch.from_numpy(read_sbr_weights(root, config.sbr_weight_key))
-        total = getattr(dataset_meta, "total_frames", None)
-        if config.sbr_weights_root is None and total is not None and len(weights) != total:
-            logger.warning(
-                "Read %d SBR weights from %s, but the dataset has %d frames.", len(weights), root, total
-            )
-        self.sbr_weights = self._sbr_weights_on_device = weights
-        self.sbr_weights_source = str(root)
+    @property
+    def sbr_weights(self) -> Tensor:
+        """The ``(N,)`` weights read at construction, by global frame index (empty: none)."""
+        return self.weight_lookup.weights
 
     def batch_sbr_weights(self, batch: dict[str, Any]) -> Tensor | None:
         """The SBR weight of each sample of a training batch, ``(B,)``, or None to train unweighted.
@@ -124,33 +103,9 @@ class BakuSbrPolicy(PreTrainedPolicy):
         A ``sbr.weight`` entry in the batch wins; otherwise the weights read at construction are looked up
         by ``batch["index"]``.
         """
-        key = self.config.sbr_weight_key
         if not self.config.use_sbr_weights:
             return None
-        if key in batch:
-            return torch.as_tensor(batch[key], dtype=torch.float32).reshape(-1)
-        if self.sbr_weights.numel() == 0:
-            return None
-        if "index" not in batch:
-            raise KeyError(
-                f"baku_sbr holds SBR weights (from {self.sbr_weights_source}) but the batch has no 'index' "
-                "(global frame index) to look them up by. Pass batches from the LeRobotDataset."
-            )
-        index = torch.as_tensor(batch["index"]).reshape(-1).long()
-        if self._sbr_weights_on_device.device != index.device:
-            self._sbr_weights_on_device = self.sbr_weights.to(index.device)
-        if index.numel() and (index.min() < 0 or index.max() >= len(self.sbr_weights)):
-            raise IndexError(
-                f"Frame index {int(index.max())} is beyond the {len(self.sbr_weights)} SBR weights read from "
-                f"{self.sbr_weights_source}: the policy was built for another dataset."
-            )
-        weights = self._sbr_weights_on_device[index]
-        if torch.isnan(weights).any():
-            raise IndexError(
-                f"Some frame indices of the batch have no SBR weight in {self.sbr_weights_source}: the "
-                "policy was built for another dataset."
-            )
-        return weights
+        return self.weight_lookup.batch_weights(batch, self.config.sbr_weight_key)
 
     # --------------------------------------------------------------------------------------------------
     # PreTrainedPolicy API
