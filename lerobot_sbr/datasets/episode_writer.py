@@ -2,9 +2,9 @@
 
 The one place where generated data goes through LeRobot's own writer (``LeRobotDataset.create``,
 ``add_frame``, ``save_episode``, ``finalize``): the toy-reach and MetaWorld generators and the test fixtures
-use it. Staging and replacing a folder is :func:`lerobot_sbr.datasets.writing.atomic_output`'s job::
+use it. Staging and replacing a folder is :func:`lerobot_sbr.datasets.staging.staged_output`'s job::
 
-    with atomic_output(out, force) as stage:
+    with staged_output(out, force) as stage:
         write_episodes(stage, repo_id, fps, features, episodes)
 """
 

@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -377,36 +374,3 @@ def write_dataset(
         dataset_out.finalize()
     write_sorted_stats(Path(root), dataset_out.meta.stats)
     return dataset_out
-
-
-def staging_dir(output_root: Path) -> Path:
-    """A fresh folder name next to ``output_root`` to write into before moving it in place."""
-    return output_root.parent / f".{output_root.name}.partial-{os.getpid()}"
-
-
-@contextmanager
-def atomic_output(output_root: Path, force: bool):
-    """Yields a staging path; on success moves it to ``output_root`` (replacing it only with ``force``).
-
-    On any error the staging folder is removed and ``output_root`` is left as it was.
-    """
-    output_root = Path(output_root)
-    if output_root.exists() and not force:
-        raise SBRError(
-            f"Output folder {output_root} already exists; pass --force to replace it, or choose "
-            "another --output-root."
-        )
-    output_root.parent.mkdir(parents=True, exist_ok=True)
-    stage = staging_dir(output_root)
-    if stage.exists():
-        shutil.rmtree(stage)
-    try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    old = output_root.parent / f".{output_root.name}.old-{os.getpid()}"
-    if output_root.exists():
-        os.replace(output_root, old)
-    os.replace(stage, output_root)
-    shutil.rmtree(old, ignore_errors=True)

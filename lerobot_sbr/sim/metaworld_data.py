@@ -527,7 +527,7 @@ def write_metaworld_dataset(
     Returns:
         The run's report; ``report.labels`` is what ``meta/metaworld_labels.json`` holds.
     """
-    from lerobot_sbr.datasets.writing import atomic_output
+    from lerobot_sbr.datasets.staging import staged_output
 
     config = config or MetaWorldDataConfig()
     config.validate()
@@ -541,7 +541,7 @@ def write_metaworld_dataset(
     records: list[dict] = []
     sim_seconds: list[float] = []
     try:
-        with atomic_output(out, force) as stage:
+        with staged_output(out, force) as stage:
             episodes = _generated_episodes(sim, config, description, records, sim_seconds)
             write_episodes(stage, repo_id, FPS, features, episodes)
             labels = dataset_labels(config, description, records)

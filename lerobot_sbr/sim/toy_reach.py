@@ -193,7 +193,7 @@ def write_toy_reach_dataset(
 
     A ``meta/toy_reach_labels.json`` file records each episode's kind and whether it succeeded.
     """
-    from lerobot_sbr.datasets.writing import atomic_output
+    from lerobot_sbr.datasets.staging import staged_output
 
     config = config or ToyReachConfig()
     if config.n_expert < 1 or config.n_imperfect < 0:
@@ -201,7 +201,7 @@ def write_toy_reach_dataset(
     out = Path(out).resolve()
     kinds = episode_kinds(config)
     successes: list[bool] = []
-    with atomic_output(out, force) as stage:
+    with staged_output(out, force) as stage:
         episodes = _generated_episodes(config, kinds, successes)
         write_episodes(stage, repo_id, config.fps, toy_features(config.image_size), episodes)
         labels = {
