@@ -26,7 +26,6 @@ import numpy as np
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 
 # The card text moved to lerobot_sbr.datasets.dataset_card; re-exported for existing imports.
-from lerobot_sbr.datasets.dataset_card import card_description  # noqa: F401
 from lerobot_sbr.errors import SBRError
 
 MAIN_SOURCE = 0  # rows of the source dataset (``source`` column of the arrays)
