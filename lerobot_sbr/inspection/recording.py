@@ -781,13 +781,12 @@ def _open_sink(rec, opts: InspectOptions, blueprint) -> tuple[str, str | None]:
         return f"Saved {path}; open it with `rerun {path}`.", None
     if opts.serve:
         try:
-            uri = rec.serve_grpc(
-                grpc_port=opts.grpc_port,
-                default_blueprint=blueprint,
-                server_memory_limit=opts.serve_memory_limit,
-            )
+            # rerun-sdk 0.33 hangs in about a third of serve_grpc(default_blueprint=...) calls; a blueprint
+            # sent once the server is up reaches every viewer the same way (the server buffers it).
+            uri = rec.serve_grpc(grpc_port=opts.grpc_port, server_memory_limit=opts.serve_memory_limit)
         except Exception as e:  # the bindings raise RuntimeError/OSError when a port is taken
             raise _port_error(opts, e) from e
+        rec.send_blueprint(blueprint)
         url = _web_url(opts, uri)
         return (
             f"Serving the web viewer at {url} (data over gRPC at {uri}); from another machine, tunnel both "

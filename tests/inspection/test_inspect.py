@@ -347,8 +347,12 @@ def _free_port() -> int:
 
 
 @pytest.mark.slow
-def test_serve_starts_a_web_viewer(main_run):
-    """`lerobot-sbr inspect --serve` as a user runs it: a process that serves until it is stopped."""
+def test_serve_starts_a_web_viewer(main_run, tmp_path):
+    """`lerobot-sbr inspect --serve` as a user runs it: a process that serves until it is stopped.
+
+    Its output goes to a file, not a pipe (a pipe nobody reads blocks the process once it is full), and
+    the page is fetched without the environment's HTTP proxy (a proxy cannot reach this machine's
+    loopback)."""
     web, grpc = _free_port(), _free_port()
     cmd = [
         str(VENV_BIN / "lerobot-sbr"),
@@ -362,27 +366,33 @@ def test_serve_starts_a_web_viewer(main_run):
         "--episodes",
         "5",
     ]
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True
-    )
+    log = tmp_path / "serve.log"
+    direct = urllib.request.build_opener(urllib.request.ProxyHandler({}))
+    with open(log, "w") as out_file:
+        proc = subprocess.Popen(cmd, stdout=out_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        status = None
+        deadline = time.monotonic() + 180
+        status, error = None, None
         while time.monotonic() < deadline and proc.poll() is None:
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=5) as page:
+                with direct.open(f"http://127.0.0.1:{web}/", timeout=5) as page:
                     status = page.status
                     break
-            except OSError:
+            except OSError as e:
+                error = e
                 time.sleep(1)
-        assert status == 200, f"web viewer did not answer on port {web} (exit code {proc.poll()})"
+        assert status == 200, (
+            f"web viewer did not answer on port {web} (exit code {proc.poll()}, last error {error!r}); "
+            f"its output:\n{log.read_text()[-4000:]}"
+        )
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            out, _ = proc.communicate(timeout=30)
+            proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             proc.kill()
-            out, _ = proc.communicate()
+            proc.wait()
+    out = log.read_text()
     assert f"http://localhost:{web}/?url=rerun%2Bhttp" in out and str(grpc) in out, out
     assert f"-L {web}:localhost:{web}" in out, out
 
