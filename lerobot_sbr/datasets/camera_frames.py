@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
@@ -40,61 +40,87 @@ def camera_keys(dataset, cameras: list[str] | None = None) -> list[str]:
     return chosen
 
 
+class FrameChunk(NamedTuple):
+    """At most ``DEFAULT_MAX_FRAMES`` consecutive rows of one episode: the unit of decoding (and of the
+    encoder's batches, so features do not depend on how the episodes are split over processes)."""
+
+    episode: int
+    rows: slice
+
+
+def episode_chunks(episode: int, rows: slice, max_frames: int = DEFAULT_MAX_FRAMES) -> list[FrameChunk]:
+    """``rows`` of ``episode`` cut into chunks of at most ``max_frames`` rows."""
+    return [
+        FrameChunk(episode, slice(i, min(rows.stop, i + max_frames)))
+        for i in range(rows.start, rows.stop, max_frames)
+    ]
+
+
+def source_chunks(source: SourceData, episodes: list[int] | None = None) -> list[FrameChunk]:
+    """The chunks of ``episodes`` of ``source`` (all of them by default), in row order."""
+    chunks = []
+    for episode in source.episodes if episodes is None else episodes:
+        start = source.row_of_episode_start[episode]
+        chunks += episode_chunks(episode, slice(start, start + source.episode_lengths[episode]))
+    return chunks
+
+
+def decode_chunk(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
+    """The frames of ``chunk`` of camera ``key`` as uint8 ``(T, 3, H, W)``.
+
+    Video cameras are decoded with LeRobot's ``decode_video_frames`` (one call); image cameras (stored in
+    the parquet files) are read column-wise.
+
+    Raises:
+        SBRError: The video file does not decode.
+    """
+    if dataset.meta.features[key]["dtype"] == "video":
+        return _decode_video_rows(dataset, key, chunk)
+    images = dataset.hf_dataset.with_format(None)[chunk.rows][key]
+    arrays = [np.asarray(img.convert("RGB") if hasattr(img, "convert") else img) for img in images]
+    batch = torch.from_numpy(np.stack(arrays))
+    if batch.shape[-1] == 3:
+        batch = batch.permute(0, 3, 1, 2)
+    if batch.dtype != torch.uint8:
+        batch = (batch.float() * (255.0 if batch.is_floating_point() else 1.0)).round().clamp(0, 255)
+        batch = batch.to(torch.uint8)
+    return batch.contiguous()
+
+
+def _decode_video_rows(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    from_ts = float(dataset.meta.episodes[chunk.episode][f"videos/{key}/from_timestamp"])
+    timestamps = np.asarray(
+        dataset.hf_dataset.with_format("numpy", columns=["timestamp"])[chunk.rows]["timestamp"]
+    )
+    timestamps = from_ts + timestamps.reshape(-1).astype(np.float64)
+    path = Path(dataset.root) / dataset.meta.get_video_file_path(chunk.episode, key)
+    try:
+        return decode_video_frames(path, timestamps.tolist(), dataset.tolerance_s, return_uint8=True)
+    except Exception as e:
+        raise SBRError(
+            f"Could not decode {path} (camera {key}, episode {chunk.episode}): {type(e).__name__}: "
+            f"{e}. The video file may be corrupt; re-download the dataset."
+        ) from e
+
+
 def iter_episode_frames(
     dataset, key: str, episode: int, rows: slice, max_frames: int = DEFAULT_MAX_FRAMES
 ) -> Iterator[torch.Tensor]:
-    """Yields frames of ``rows`` (rows of one episode) of camera ``key`` as uint8 ``(T, 3, H, W)`` chunks.
-
-    Video cameras are decoded with LeRobot's ``decode_video_frames``, one call per chunk of at most
-    ``max_frames`` frames (one call for most episodes), so memory stays bounded on long episodes. Image
-    cameras (stored in the parquet files) are read column-wise.
-    """
-    feature = dataset.meta.features[key]
-    if feature["dtype"] == "video":
-        from lerobot.datasets.video_utils import decode_video_frames
-
-        ep_meta = dataset.meta.episodes[episode]
-        from_ts = float(ep_meta[f"videos/{key}/from_timestamp"])
-        timestamps = np.asarray(
-            dataset.hf_dataset.with_format("numpy", columns=["timestamp"])[rows]["timestamp"]
-        )
-        timestamps = from_ts + timestamps.reshape(-1).astype(np.float64)
-        path = Path(dataset.root) / dataset.meta.get_video_file_path(episode, key)
-        for i in range(0, len(timestamps), max_frames):
-            try:
-                frames = decode_video_frames(
-                    path, timestamps[i : i + max_frames].tolist(), dataset.tolerance_s, return_uint8=True
-                )
-            except Exception as e:
-                raise SBRError(
-                    f"Could not decode {path} (camera {key}, episode {episode}): {type(e).__name__}: "
-                    f"{e}. The video file may be corrupt; re-download the dataset."
-                ) from e
-            yield frames
-    else:
-        start, stop = rows.start, rows.stop
-        for i in range(start, stop, max_frames):
-            images = dataset.hf_dataset.with_format(None)[i : min(stop, i + max_frames)][key]
-            arrays = [np.asarray(img.convert("RGB") if hasattr(img, "convert") else img) for img in images]
-            batch = torch.from_numpy(np.stack(arrays))
-            if batch.shape[-1] == 3:
-                batch = batch.permute(0, 3, 1, 2)
-            if batch.dtype != torch.uint8:
-                batch = (batch.float() * (255.0 if batch.is_floating_point() else 1.0)).round().clamp(0, 255)
-                batch = batch.to(torch.uint8)
-            yield batch.contiguous()
+    """Yields frames of ``rows`` (rows of one episode) of camera ``key`` as uint8 ``(T, 3, H, W)`` chunks of
+    at most ``max_frames`` frames (one chunk for most episodes), so memory stays bounded on long episodes."""
+    for chunk in episode_chunks(episode, rows, max_frames):
+        yield decode_chunk(dataset, key, chunk)
 
 
 def iter_source_frames(source: SourceData, key: str) -> Iterator[torch.Tensor]:
     """Yields every frame of camera ``key`` of ``source`` in row order, as uint8 ``(T, 3, H, W)`` chunks.
 
-    Rows are stored episode by episode (:func:`~lerobot_sbr.datasets.reading.read_source` checks it), so
-    the episodes are decoded one after the other with :func:`iter_episode_frames`.
+    Rows are stored episode by episode (:func:`~lerobot_sbr.datasets.reading.read_source` checks it).
     """
-    for episode in source.episodes:
-        start = source.row_of_episode_start[episode]
-        rows = slice(start, start + source.episode_lengths[episode])
-        yield from iter_episode_frames(source.dataset, key, episode, rows)
+    for chunk in source_chunks(source):
+        yield decode_chunk(source.dataset, key, chunk)
 
 
 def decode_episode_frames(dataset, key: str, episode: int, rows: slice) -> np.ndarray:

@@ -71,6 +71,17 @@ class FeatureCache:
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.root / f"{key}.npy", self.root / f"{key}.json"
 
+    def has(self, fields: dict) -> bool:
+        """Whether an entry is stored under ``fields`` (:meth:`load` still checks it is intact)."""
+        return all(path.exists() for path in self._paths(cache_key(fields)))
+
+    def remove(self, fields: dict) -> None:
+        """Deletes the entry stored under ``fields``, if any (the sidecar first, so no reader sees a
+        sidecar without its array)."""
+        data_path, meta_path = self._paths(cache_key(fields))
+        meta_path.unlink(missing_ok=True)
+        data_path.unlink(missing_ok=True)
+
     def load(self, fields: dict) -> np.ndarray | None:
         """Returns the array cached under ``fields``, or None when missing or corrupt."""
         data_path, meta_path = self._paths(cache_key(fields))

@@ -195,8 +195,16 @@ def _write_reencoded(
     task_names: dict[int, dict[int, str]] = {}
     for ep in episodes:
         task_names.setdefault(id(ep.source), _task_names(ep.source.dataset))
-    for ep in tqdm(episodes, desc="Writing episodes", disable=not progress):
-        write_episode(dataset_out, ep, features, task_names[id(ep.source)], chunk_frames)
+    with _frames_bar(episodes, progress) as bar:
+        for ep in episodes:
+            write_episode(dataset_out, ep, features, task_names[id(ep.source)], chunk_frames)
+            bar.update(ep.length)
+
+
+def _frames_bar(episodes: list[OutputEpisode], progress: bool) -> tqdm:
+    """A bar counting output frames (episodes differ in length, so a count of episodes misleads the ETA)."""
+    total = sum(ep.length for ep in episodes)
+    return tqdm(total=total, desc=f"Writing {len(episodes)} episodes", unit="frame", disable=not progress)
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -302,8 +310,10 @@ def _write_ranges(
         if id(ep.source) not in writers.sources:
             writers.sources[id(ep.source)] = SourceVideos(ep.source.dataset, meta.video_keys)
     try:
-        for ep in tqdm(episodes, desc="Writing episodes", disable=not progress):
-            _write_range_episode(meta, ep, writers)
+        with _frames_bar(episodes, progress) as bar:
+            for ep in episodes:
+                _write_range_episode(meta, ep, writers)
+                bar.update(ep.length)
     finally:
         writers.rows.close()
     logger.info(

@@ -13,6 +13,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import types
 import typing
 from dataclasses import MISSING, dataclass, field, fields
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_sbr.datasets.camera_features import IMAGE_FEATURES, ImageFeatureOptions
+from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.engine.ilid import IlidConfig
 from lerobot_sbr.engine.search import SEARCH_MODES, SearchConfig
 from lerobot_sbr.engine.world_model_training import ENCODER_MODES, WorldModelConfig
@@ -201,6 +203,13 @@ class RetrieveOptions:
             "cache_dir": Flag(
                 "--cache-dir", CAMERAS, "Feature cache folder (default: under the LeRobot cache)."
             ),
+            "batch_size": Flag("--image-batch-size", CAMERAS, "Frames per image-encoder forward (>= 1)."),
+            "decode_workers": Flag(
+                "--decode-workers",
+                CAMERAS,
+                "Processes decoding video ahead of the image encoder (default: 0 on the CPU, up to 4 with a "
+                "GPU).",
+            ),
         },
     )
     encoder: str = _option(
@@ -227,7 +236,15 @@ class RetrieveOptions:
             ),
         },
     )
-    device: str = _option("cpu", Flag("--device", ENCODER, "Torch device (cpu, cuda, cuda:1, auto)."))
+    device: str = _option(
+        AUTO,
+        Flag(
+            "--device",
+            ENCODER,
+            "Torch device of the image encoder, world model and search: auto (default: the GPU when there "
+            "is one, else cpu), cpu, cuda, cuda:1, mps.",
+        ),
+    )
     output_repo_id: str | None = _option(
         None, Flag("--output-repo-id", OUTPUT, "Repo id of the new dataset. Default <repo-id>_sbr.")
     )
@@ -279,12 +296,15 @@ class RetrieveOptions:
         return config
 
     def validate(self) -> None:
-        """Checks every option before any data is read.
+        """Checks every option before any data is read, and resolves ``device`` (``auto`` becomes the
+        device it picks; the camera encoder follows it unless given one of its own).
 
         Raises:
             SBRError: An option out of range or options that do not go together; the engine configs raise
                 ``ParameterError``, which names their parameter (:data:`PARAMETER_FLAGS` maps it to a flag).
         """
+        self.device = resolve_device(self.device)
+        self.image.device = self.device if self.image.device == AUTO else resolve_device(self.image.device)
         if not self.deltas:
             raise SBRError("Give at least one --delta.")
         if self.method not in METHODS:
@@ -332,6 +352,16 @@ class RetrieveOptions:
             raise SBRError(
                 f"--scratch-size must be in {SCRATCH_SIZE_MIN}-{SCRATCH_SIZE_MAX} pixels, got {size} "
                 f"({3 * size * size / 1e3:.0f} KB per camera frame held in memory); the default is 32."
+            )
+        if self.image.batch_size < 1:
+            raise SBRError(
+                f"--image-batch-size must be >= 1, got {self.image.batch_size}; the default is 64."
+            )
+        workers = self.image.decode_workers
+        if workers is not None and not 0 <= workers <= (os.cpu_count() or 1) * 4:
+            raise SBRError(
+                f"--decode-workers must be in 0-{(os.cpu_count() or 1) * 4} (this machine has "
+                f"{os.cpu_count()} CPUs), got {workers}."
             )
 
     def _validate_expert_root(self) -> None:
@@ -571,7 +601,7 @@ def options_from_flags(values: dict[str, Any]) -> RetrieveOptions:
     """
     if not values.get("repo_id"):
         raise SBRError("--repo-id is required (on the command line or in --config).")
-    device = resolve_device(values.get("device", "cpu"))
+    device = resolve_device(values.get("device", AUTO))
     top: dict[str, Any] = {}
     nested: dict[str, dict[str, Any]] = {}
     for option in FLAG_OPTIONS:
@@ -593,28 +623,3 @@ def options_from_flags(values: dict[str, Any]) -> RetrieveOptions:
         world_model=WorldModelConfig(**nested.get("world_model", {})),
         image=ImageFeatureOptions(**nested.get("image", {}), device=device, progress=progress),
     )
-
-
-def resolve_device(device: str) -> str:
-    """The torch device to run on, with LeRobot's device helpers: ``auto`` picks an accelerator when
-    there is one (else cpu); any other device must be available.
-
-    Raises:
-        SBRError: The device is not available or not a torch device.
-    """
-    from lerobot.utils.device_utils import auto_select_torch_device, get_safe_torch_device
-
-    if device == "auto":
-        return str(auto_select_torch_device())
-    try:
-        return str(get_safe_torch_device(device))
-    except (ValueError, RuntimeError) as e:  # not available / not a device name
-        if device.startswith("cuda"):
-            raise SBRError(
-                f"--device {device} asked for CUDA, but torch sees no GPU; use --device cpu."
-            ) from e
-        reason = str(e).split("\n")[0][:120]
-        raise SBRError(
-            f"--device {device} is not an available torch device ({reason}); use --device cpu, cuda, cuda:N, "
-            "mps or auto."
-        ) from e

@@ -7,8 +7,14 @@ import pytest
 import torch
 import torchvision
 
-import lerobot_sbr.datasets.camera_frames as camera_frames
-from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
+import lerobot_sbr.datasets.frame_loader as frame_loader
+from lerobot_sbr.datasets.camera_features import (
+    ImageFeatureOptions,
+    cache_camera_shard,
+    camera_features,
+    episode_shard,
+    merge_camera_shards,
+)
 from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 from lerobot_sbr.errors import SBRError
 
@@ -108,12 +114,13 @@ def test_cache_hit_decodes_nothing(video_dataset, tmp_path, monkeypatch):
     first_run = camera_features(_source(video_dataset), first_opts)
     first = first_run.blocks
     assert first_run.stats["cache_misses"] == 2
-    assert list(first_run.stats) == ["cache_misses", "decode_s", "encode_s"]
+    assert sorted(first_run.stats) == ["cache_misses", "decode_s", "decode_wait_s", "encode_s", "frames"]
+    assert first_run.stats["frames"] == 2 * EPISODES * LENGTH
 
     def no_decode(*args, **kwargs):
         raise AssertionError("a warm cache must not decode any video")
 
-    monkeypatch.setattr(camera_frames, "iter_episode_frames", no_decode)
+    monkeypatch.setattr(frame_loader, "decode_chunk", no_decode)
     second_opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(cache), progress=False)
     second_run = camera_features(_source(video_dataset), second_opts)
     second = second_run.blocks
@@ -152,3 +159,52 @@ def test_corrupt_or_half_written_entries_are_rebuilt(video_dataset, tmp_path):
 def test_kind_none_has_no_blocks(video_dataset):
     features = camera_features(_source(video_dataset), ImageFeatureOptions(kind="none"))
     assert (features.kind, features.blocks, features.stats) == ("none", {}, {})
+
+
+def test_decode_workers_give_the_same_blocks(video_dataset, tmp_path):
+    """Frames decoded in DataLoader worker processes arrive in order and encode to the same features."""
+    blocks = []
+    for workers in (0, 2):
+        opts = ImageFeatureOptions(
+            kind="scratch", scratch_size=8, cache_dir=str(tmp_path / f"w{workers}"), decode_workers=workers
+        )
+        opts.progress = False
+        blocks.append(camera_features(_source(video_dataset), opts).blocks)
+    for key in blocks[0]:
+        np.testing.assert_array_equal(blocks[0][key], blocks[1][key])
+
+
+@pytest.mark.parametrize("world", [1, 2, 3, 5])
+def test_episode_shards_cover_the_rows_in_order(video_dataset, world):
+    source = _source(video_dataset)
+    shards = [episode_shard(source, rank, world) for rank in range(world)]
+    assert [ep for shard in shards for ep in shard] == list(source.episodes)
+
+
+def test_shards_merge_into_the_single_process_entry(video_dataset, tmp_path):
+    """Two processes' shard entries, merged, are the entry one process writes; the shards are then gone."""
+    source = _source(video_dataset)
+    whole = camera_features(
+        source, ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(tmp_path / "one"))
+    ).blocks
+    opts = ImageFeatureOptions(
+        kind="scratch", scratch_size=8, cache_dir=str(tmp_path / "two"), progress=False
+    )
+    for rank in range(2):
+        cache_camera_shard(source, opts, rank, 2)
+    assert len(list((tmp_path / "two").glob("*.npy"))) == 2 * 2
+    merge_camera_shards(source, opts, 2)
+    assert len(list((tmp_path / "two").glob("*.npy"))) == 2
+    merged = camera_features(source, opts)
+    assert merged.stats == {"cache_hits": 2}
+    for key in whole:
+        np.testing.assert_array_equal(whole[key], merged.blocks[key])
+
+
+def test_a_missing_shard_is_reported(video_dataset, tmp_path):
+    source = _source(video_dataset)
+    opts = ImageFeatureOptions(kind="scratch", scratch_size=8, cache_dir=str(tmp_path / "c"), progress=False)
+    cache_camera_shard(source, opts, 0, 2)
+    with pytest.raises(SBRError, match="a process failed"):
+        merge_camera_shards(source, opts, 2)
+    assert not camera_features(source, opts).stats.get("cache_hits")
