@@ -61,6 +61,8 @@ def retrieve_command(args: argparse.Namespace) -> int:
         outcome = run_retrieve(options_from_args(args))
     except ParameterError as e:
         raise flag_error(e) from e
+    if outcome is None:  # a process of a launched group other than 0: its features are in the cache
+        return 0
     print("\n".join(summary_lines(outcome)), flush=True)
     if outcome.push_error:
         raise SBRError(outcome.push_error)

@@ -45,6 +45,7 @@ from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, em
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
 from lerobot_sbr.retrieve.config import RetrieveOptions
+from lerobot_sbr.retrieve.distributed import embed_shards, launched_group
 from lerobot_sbr.retrieve.output_order import order_output_episodes, output_episode_numbers
 from lerobot_sbr.versions import package_versions
 
@@ -184,14 +185,24 @@ def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     timings[name] = time.perf_counter() - start
 
 
-def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
-    """Runs the whole pipeline: load, embed, search, and (unless a dry run) write the output dataset."""
+def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome | None:
+    """Runs the whole pipeline: load, embed, search, and (unless a dry run) write the output dataset.
+
+    Launched as several processes (``accelerate launch``), all of them compute the camera features by
+    episode shards (:mod:`.distributed`) and only process 0 goes on; the others return None.
+    """
     started = time.perf_counter()
     opts.validate()
-    target = None if opts.dry_run else handle_target(opts)
+    group = launched_group(opts.device)
+    target = None if opts.dry_run or (group and group.rank) else handle_target(opts)
     timings: dict[str, float] = {}
     with _timed(timings, "load"):
-        pool = handle_load(opts)
+        sources = read_sources(opts)
+        shard_stats = embed_shards(sources, opts, group) if group else {}
+        if group and group.rank:
+            return None
+        pool = handle_load(opts, sources)
+    _add_shard_stats(pool.camera_stats, shard_stats)
     _split_camera_time(timings, pool.camera_stats)
     with _timed(timings, "world_model"):
         latents, training = handle_embed(pool, opts)
@@ -224,10 +235,18 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome:
     return outcome
 
 
+def _add_shard_stats(camera_stats: dict, shard_stats: dict) -> None:
+    """Adds what process 0 spent on its shard of the camera features (its load then hit the cache)."""
+    for key, value in shard_stats.items():
+        camera_stats[key] = value if key == "processes" else camera_stats.get(key, 0) + value
+
+
 def _split_camera_time(timings: dict[str, float], camera_stats: dict) -> None:
     """Moves the camera frames' decode and encode time out of ``load`` into phases of their own, so
-    ``timings_s`` reads load, decode, features, world_model, search, write, total."""
-    decode, encode = float(camera_stats.get("decode_s", 0.0)), float(camera_stats.get("encode_s", 0.0))
+    ``timings_s`` reads load, decode, features, world_model, search, write, total. Decoding counts the time
+    the encoder waited for frames (decoding that overlapped encoding in workers costs no time)."""
+    decode = float(camera_stats.get("decode_wait_s", 0.0))
+    encode = float(camera_stats.get("encode_s", 0.0))
     timings["load"] = max(0.0, timings["load"] - decode - encode)
     timings["decode"], timings["features"] = decode, encode
 
@@ -245,15 +264,22 @@ def handle_target(opts: RetrieveOptions) -> tuple[str, Path]:
 _CREATED_PARENTS: dict[Path, list[Path]] = {}
 
 
-def handle_load(opts: RetrieveOptions) -> Pool:
-    """Reads the source dataset (and the expert dataset), picks the expert and the imperfect episodes and
-    computes the camera features; returns them as one pool of rows."""
+def read_sources(opts: RetrieveOptions) -> list[SourceData]:
+    """The source dataset, and the expert dataset after it when there is one (checked to match)."""
     main = read_source(load_lerobot_dataset(opts.repo_id, opts.root, opts.revision))
-    sources = [main]
+    if not opts.expert_repo_id:
+        return [main]
+    experts = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
+    check_same_features(main.dataset, experts)
+    return [main, read_source(experts)]
+
+
+def handle_load(opts: RetrieveOptions, sources: list[SourceData] | None = None) -> Pool:
+    """Reads the source dataset (and the expert dataset) unless given them, picks the expert and the
+    imperfect episodes and computes the camera features; returns them as one pool of rows."""
+    sources = sources or read_sources(opts)
+    main = sources[MAIN_SOURCE]
     if opts.expert_repo_id:
-        experts = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
-        check_same_features(main.dataset, experts)
-        sources.append(read_source(experts))
         expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
     else:
         expert_episodes = select_expert_episodes(
@@ -401,13 +427,22 @@ def handle_report(
             "kind": pool.image_kind,
             "cameras": pool.cameras,
             "scratch_frames": None if pool.images is None else list(pool.images.shape[1:]),
-            "cache": {k: round(v, 3) if isinstance(v, float) else v for k, v in pool.camera_stats.items()},
+            "cache": _camera_stats_summary(pool.camera_stats),
         },
         parameters=_parameters(opts),
         world_model_training=training.to_dict() if training else None,
         search={str(delta): _search_summary(result) for delta, result in results.items()},
         versions=_versions(),
     )
+
+
+def _camera_stats_summary(stats: dict) -> dict:
+    """The camera stats, rounded, with frames/s of decoding (per decoding process) and of encoding."""
+    summary = {k: round(v, 3) if isinstance(v, float) else v for k, v in stats.items()}
+    for stage in ("decode", "encode"):
+        if stats.get(f"{stage}_s"):
+            summary[f"{stage}_fps"] = round(stats["frames"] / stats[f"{stage}_s"], 1)
+    return summary
 
 
 def _parameters(opts: RetrieveOptions) -> dict:
