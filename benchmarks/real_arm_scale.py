@@ -1,4 +1,4 @@
-"""Cost of writing the retrieval output at real-arm size: time, peak memory and bytes, per phase.
+"""Cost of retrieval at real-arm size: time, frames/s, peak memory and bytes, per phase.
 
 Makes LeRobotDatasets of a real arm's shape (fps 30, 6-d state and action, two 480x640 cameras encoded by
 LeRobot's own writer, a simple synthetic scene), then writes a retrieval-like output of each (the first
@@ -6,6 +6,9 @@ episode whole as the expert, then a segment of ~85% of every other episode) with
 :func:`lerobot_sbr.datasets.writing.write_dataset`: as ranges of hard-linked source videos (the default), as
 ranges of copied videos, and (on the smallest size) through LeRobot's ``add_frame`` re-encoding. Every phase
 runs in its own process, so its peak RSS is its own; ``cp -r videos`` of the source is the yardstick.
+Then the whole ``lerobot-sbr retrieve`` runs on each size (``--image-features scratch``, the encoder that
+needs no download; a cold feature cache), and its report's ``timings_s`` give one row per phase: decode,
+features, world model, search, write (``--decode-workers`` 0, and 1 on the base size).
 
 Run (minutes on a 2-core CPU)::
 
@@ -143,6 +146,10 @@ def _child(args: argparse.Namespace) -> None:
     import torch  # noqa: F401
 
     baseline = _peak_rss_mb()
+    if args.phase == "retrieve":
+        result = run_retrieve(Path(args.source_root), Path(args.out_root), args.workers)
+        print(json.dumps(result | {"rss_mb": _peak_rss_mb(), "base_mb": baseline}))
+        return
     if args.phase == "generate":
         with Stopwatch() as clock:
             make_source(Path(args.out_root), args.episodes, args.length)
@@ -151,6 +158,48 @@ def _child(args: argparse.Namespace) -> None:
         frames, seconds = write_output(Path(args.source_root), Path(args.out_root), args.phase)
     result = {"seconds": seconds, "frames": frames, "rss_mb": _peak_rss_mb(), "base_mb": baseline}
     print(json.dumps(result))
+
+
+def run_retrieve(source_root: Path, out_root: Path, workers: int) -> dict:
+    """The whole `lerobot-sbr retrieve` on the source (first episode expert); its report's timings."""
+    from lerobot_sbr.cli import main as sbr_main
+
+    args = ["retrieve", "--repo-id", REPO, "--root", str(source_root), "--expert-episodes", "0"]
+    args += ["--image-features", "scratch", "--cache-dir", str(out_root.with_name(out_root.name + "_cache"))]
+    args += ["--wm-steps", "300", "--delta", "0.9", "--device", "cpu", "--no-progress"]
+    args += ["--decode-workers", str(workers), "--output-root", str(out_root)]
+    if sbr_main(args) != 0:
+        raise SystemExit("retrieve failed")
+    report = json.loads((out_root / "sbr_report.json").read_text())
+    return {
+        "timings": report["timings_s"],
+        "camera_frames": report["image_features"]["cache"]["frames"],
+        "frames": report["num_expert_frames"] + report["num_imperfect_frames"],
+        "output_frames": report["output"]["num_frames"],
+    }
+
+
+def _retrieve_rows(size: str, workers: int, result: dict) -> list[list[str]]:
+    timings = result["timings"]
+    frames = {
+        "decode": result["camera_frames"],
+        "features": result["camera_frames"],
+        "world_model": result["frames"],
+        "search": result["frames"],
+        "write": result["output_frames"],
+    }
+    rows = []
+    for phase, count in frames.items():
+        seconds = timings[phase]
+        fps = f"{count / seconds:.0f}" if seconds >= 0.01 else "-"  # timings_s has ms resolution
+        rows.append([size, f"retrieve, workers {workers}: {phase}", str(count), f"{seconds:.2f}", fps, "-"])
+        rows[-1] += ["-", "-"]
+    rss = f"{result['rss_mb']:.0f} (+{result['rss_mb'] - result['base_mb']:.0f})"
+    rows.append(
+        [size, f"retrieve, workers {workers}: total", str(result["frames"]), f"{timings['total']:.2f}"]
+    )
+    rows[-1] += [f"{result['frames'] / timings['total']:.0f}", rss, "-", "-"]
+    return rows
 
 
 def _run_phase(phase: str, **kwargs) -> dict:
@@ -234,6 +283,11 @@ def run_size(size: str, episodes: int, length: int, work: Path, reencode: bool) 
         result = _run_phase(mode, source_root=source_root, out_root=out_root)
         rows.append(_row(size, f"write ({mode})", result, _new_bytes(out_root, source_root), cp_s))
         shutil.rmtree(out_root)
+    for workers in (0, 1) if reencode else (0,):
+        out_root = work / f"retrieve_{workers}_{episodes}x{length}"
+        result = _run_phase("retrieve", source_root=source_root, out_root=out_root, workers=workers)
+        rows += _retrieve_rows(size, workers, result)
+        shutil.rmtree(out_root)
     shutil.rmtree(source_root)
     return rows
 
@@ -257,7 +311,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--work", type=Path, help="scratch folder (default: a temporary one)")
     parser.add_argument("--no-reencode", action="store_true", help="skip the re-encoding path")
     parser.add_argument("--quick", action="store_true", help="half the episodes (same lengths)")
-    parser.add_argument("--phase", choices=["generate", "link", "copy", "reencode"], help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--phase", choices=["generate", "link", "copy", "reencode", "retrieve"], help=argparse.SUPPRESS
+    )
+    parser.add_argument("--workers", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--episodes", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--length", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--source-root", help=argparse.SUPPRESS)
@@ -274,7 +331,7 @@ def main(argv: list[str] | None = None) -> None:
             rows += run_size(label, episodes, length, Path(tmp), reencode=i == 0 and not args.no_reencode)
             print(f"done {label}", file=sys.stderr, flush=True)
     lines = [
-        "# Writing the retrieval output at real-arm size",
+        "# Retrieval at real-arm size",
         "",
         f"`python -m benchmarks.real_arm_scale`, CPU {cpu_name()} ({os.cpu_count()} cores, shared), "
         f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}{' --quick' if args.quick else ''}; "
