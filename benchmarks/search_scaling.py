@@ -28,6 +28,15 @@ Run (from the repository root)::
         --sizes 10k 100k 1M --experts 5k 50k --k 1 10
 
 Configurations with |D_o| x |D_e| above ``--max-pairs`` are listed as skipped instead of run.
+
+Backends: ``--backend exact faiss`` times :func:`backward_search` with each backend instead (no one-pass
+column) and prints, per (|D_o|, |D_e|, K, backend), the seconds, the speed-up over exact, the Jaccard index
+of the retrieved set against exact's, the sampled agreement of the faiss distances and the peak RSS of the
+worker during the call. ``--dim`` sets the latent dimension; ``--reference-cache DIR`` keeps each exact
+result and reuses it, so a faiss-only rerun still reports speed-up and Jaccard::
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/search_scaling.py --threads 1 --sizes 100k 1M \\
+        --experts 50k --k 10 --dim 64 --backend exact faiss --reference-cache /tmp/sbr_cache --max-pairs 1e12
 """
 
 from __future__ import annotations
@@ -62,6 +71,8 @@ WORKER_MARKER = "@@SEARCH_SCALING_RESULT@@"
 QUICK_GRID = {"sizes": [5_000, 20_000], "experts": [1_000, 4_000], "k": [1, 10]}
 FULL_GRID = {"sizes": [10_000, 100_000, 1_000_000], "experts": [5_000, 50_000], "k": [1, 10]}
 MIB = 1024**2
+GENERATE_CHUNK = 2_000_000
+"""Frames generated at once (whole episodes); bounds the float64 temporaries of a large |D_o|."""
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -74,8 +85,8 @@ class SyntheticLatents:
     """Expert and imperfect latent trajectories.
 
     Attributes:
-        expert: Expert latents, shape (N_e, 32), float32.
-        imperfect: Imperfect latents, shape (N_o, 32), float32, each episode contiguous and in time order.
+        expert: Expert latents, shape (N_e, dim), float32.
+        imperfect: Imperfect latents, shape (N_o, dim), float32, each episode contiguous and in time order.
         imperfect_episode_index: Episode of each imperfect frame, shape (N_o,).
     """
 
@@ -122,6 +133,20 @@ def _walk_through(
     Returns:
         Shape (sum(lengths), task_dim) float64 task states.
     """
+    steps = rng.normal(0.0, step_std, size=(int(lengths.sum()), waypoints.shape[2]))
+    ends = np.cumsum(lengths)
+    first = 0
+    while first < len(lengths):
+        offset = int(ends[first - 1]) if first else 0
+        last = max(first + 1, int(np.searchsorted(ends, offset + GENERATE_CHUNK, side="right")))
+        rows = slice(offset, int(ends[last - 1]))
+        steps[rows] = _walk_segment(waypoints[first:last], lengths[first:last], steps[rows])
+        first = last
+    return steps
+
+
+def _walk_segment(waypoints: np.ndarray, lengths: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """:func:`_walk_through` for a run of whole episodes, given their random-walk increments ``steps``."""
     episode = np.repeat(np.arange(len(lengths)), lengths)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     t = np.arange(len(episode)) - starts[episode]
@@ -129,7 +154,6 @@ def _walk_through(
     p0, p1, p2 = waypoints[episode, 0], waypoints[episode, 1], waypoints[episode, 2]
     first_half = u < 0.5
     path = np.where(first_half, p0 + (p1 - p0) * (2 * u), p1 + (p2 - p1) * (2 * u - 1))
-    steps = rng.normal(0.0, step_std, size=path.shape)
     steps[starts] = 0.0
     walk = np.cumsum(steps, axis=0)
     walk -= walk[starts][episode]
@@ -143,6 +167,7 @@ def make_latents(
     task_dim: int = TASK_DIM,
     goal_fraction: float = 0.2,
     detour_std: float = 2.5,
+    latent_dim: int = LATENT_DIM,
 ) -> SyntheticLatents:
     """Synthetic expert and imperfect latent trajectories (see the module docstring).
 
@@ -153,9 +178,10 @@ def make_latents(
         n_imperfect: |D_o|, imperfect frames.
         n_expert: |D_e|, expert frames.
         seed: Seed of the generators.
-        task_dim: Dimension of the task state that the 32-d latents embed.
+        task_dim: Dimension of the task state that the latents embed.
         goal_fraction: Fraction of the imperfect episodes that end at the expert goal.
         detour_std: Spread of the imperfect episodes' waypoints and (failed) end points.
+        latent_dim: Dimension of the latents.
 
     Returns:
         The latents and the imperfect episode index.
@@ -163,12 +189,17 @@ def make_latents(
     rng = np.random.default_rng([seed, 0])
     goal = rng.normal(size=task_dim)
     goal *= 4.0 / np.linalg.norm(goal)
-    linear = rng.normal(size=(task_dim, LATENT_DIM)) / np.sqrt(task_dim)
-    warp = rng.normal(size=(task_dim, LATENT_DIM))
+    linear = rng.normal(size=(task_dim, latent_dim)) / np.sqrt(task_dim)
+    warp = rng.normal(size=(task_dim, latent_dim))
 
     def embed(states: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        z = (states @ linear + 0.5 * np.sin(states @ warp)).astype(np.float32)
-        z += rng.normal(0.0, 0.02, size=z.shape).astype(np.float32)
+        z = np.empty((len(states), latent_dim), dtype=np.float32)
+        for start in range(0, len(states), GENERATE_CHUNK):
+            part = states[start : start + GENERATE_CHUNK]
+            z[start : start + len(part)] = part @ linear + 0.5 * np.sin(part @ warp)
+        for start in range(0, len(states), GENERATE_CHUNK):
+            block = z[start : start + GENERATE_CHUNK]
+            block += rng.normal(0.0, 0.02, size=block.shape).astype(np.float32)
         return z
 
     rng = np.random.default_rng([seed, 1])
@@ -234,6 +265,7 @@ class PeakMemory:
 
     Attributes:
         rss_growth: Peak RSS during the block minus the RSS at its start, in bytes.
+        peak_rss: Peak RSS of the process during the block, in bytes.
         cuda_peak: Peak CUDA allocation minus the allocation at the start, in bytes (0 off CUDA).
     """
 
@@ -245,6 +277,7 @@ class PeakMemory:
         """
         self.device = device
         self.rss_growth = 0
+        self.peak_rss = 0
         self.cuda_peak = 0
         self._start = 0
         self._cuda_start = 0
@@ -293,6 +326,7 @@ class PeakMemory:
             if maxrss > self._maxrss_start:
                 peak = max(peak, maxrss)
         self.rss_growth = max(0, peak - self._start)
+        self.peak_rss = peak
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -317,6 +351,11 @@ class WorkerSpec:
     mode: str
     seed: int
     min_time: float
+    dim: int = LATENT_DIM
+    backends: list[str] = field(default_factory=lambda: ["exact"])
+    faiss_index: str = "auto"
+    faiss_nprobe: int = 16
+    reference_cache: str | None = None
 
 
 @dataclass
@@ -328,6 +367,7 @@ class Measurement:
     rss_growth: int
     cuda_peak: int
     extra: dict[str, Any] = field(default_factory=dict)
+    peak_rss: int = 0
 
 
 def release_free_memory() -> None:
@@ -367,7 +407,9 @@ def measure(fn: Callable[[], Any], device: str, min_time: float) -> tuple[Measur
             result = fn()
             sync()
             times.append(time.perf_counter() - t0)
-    return Measurement(min(times), len(times), memory.rss_growth, memory.cuda_peak), result
+    measured = Measurement(min(times), len(times), memory.rss_growth, memory.cuda_peak)
+    measured.peak_rss = memory.peak_rss
+    return measured, result
 
 
 def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) -> None:
@@ -386,8 +428,11 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     from lerobot_sbr.engine.search import SearchConfig, backward_search, nearest_distances
 
     torch.set_num_threads(spec.threads)
+    if spec.backends != ["exact"]:
+        run_backend_worker(spec, emit)
+        return
     with Stopwatch() as generate:
-        data = make_latents(spec.n_imperfect, spec.n_expert, spec.seed)
+        data = make_latents(spec.n_imperfect, spec.n_expert, spec.seed, latent_dim=spec.dim)
     dtype = getattr(torch, spec.dtype)
     z_o = torch.as_tensor(data.imperfect, dtype=dtype, device=spec.device)
     z_e = torch.as_tensor(data.expert, dtype=dtype, device=spec.device)
@@ -448,6 +493,94 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
         }
         del result
         emit(f"k={k}", asdict(m))
+
+
+def run_backend_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) -> None:
+    """``--backend``: times :func:`backward_search` with each backend for each K and compares retrieved sets.
+
+    The exact backend's retrieved set (run in the same worker, or read from ``--reference-cache``) is the
+    reference of the Jaccard index. Emits ``("info", ...)`` and ``("k=<K>/<backend>", ...)``.
+    """
+    from lerobot_sbr.engine.search import SearchConfig, backward_search
+
+    with Stopwatch() as generate:
+        data = make_latents(spec.n_imperfect, spec.n_expert, spec.seed, latent_dim=spec.dim)
+    emit(
+        "info",
+        {
+            "generate_seconds": generate.seconds,
+            "input_bytes": data.imperfect.nbytes + data.expert.nbytes,
+            "n_episodes": int(data.imperfect_episode_index[-1]) + 1,
+        },
+    )
+
+    def config(backend: str, k: int) -> SearchConfig:
+        return SearchConfig(
+            delta=spec.delta,
+            k=k,
+            gamma=spec.gamma,
+            mode=spec.mode,  # type: ignore[arg-type]
+            query_chunk=spec.query_chunk,
+            reference_chunk=spec.reference_chunk,
+            device=spec.device,
+            dtype=spec.dtype,
+            backend=backend,  # type: ignore[arg-type]
+            faiss_index=spec.faiss_index,  # type: ignore[arg-type]
+            faiss_nprobe=spec.faiss_nprobe,
+        )
+
+    for backend in spec.backends:  # warm-up (thread pools, kernels), outside the measurements
+        backward_search(
+            data.expert[:200], data.imperfect[:2000], data.imperfect_episode_index[:2000], config(backend, 2)
+        )
+    for k in spec.ks:
+        reference: np.ndarray | None = None
+        cache = _reference_cache_path(spec, k)
+        for backend in spec.backends:
+            if backend == "exact" and cache is not None and cache.exists():
+                stored = np.load(cache)
+                reference = np.unpackbits(stored["retrieved"], count=spec.n_imperfect).astype(bool)
+                payload = json.loads(str(stored["measurement"]))
+                payload["extra"]["cached"] = str(cache)
+                emit(f"k={k}/{backend}", payload)
+                continue
+            run = config(backend, k)
+            m, result = measure(
+                lambda run=run: backward_search(
+                    data.expert, data.imperfect, data.imperfect_episode_index, run
+                ),
+                spec.device,
+                spec.min_time,
+            )
+            retrieved = result.retrieved
+            m.extra = {
+                "retrieved": result.num_retrieved,
+                "counts": [int(c) for c in result.counts],
+                "radius": result.radius,
+                "phase_seconds": result.seconds,
+                "agreement": None if result.agreement is None else asdict(result.agreement),
+            }
+            del result
+            if backend == "exact":
+                reference = retrieved
+                if cache is not None:
+                    cache.parent.mkdir(parents=True, exist_ok=True)
+                    np.savez(cache, retrieved=np.packbits(retrieved), measurement=json.dumps(asdict(m)))
+            elif reference is not None:
+                union = int((reference | retrieved).sum())
+                m.extra["jaccard"] = int((reference & retrieved).sum()) / union if union else 1.0
+            emit(f"k={k}/{backend}", asdict(m))
+
+
+def _reference_cache_path(spec: WorkerSpec, k: int) -> Path | None:
+    """Where ``--reference-cache`` keeps the exact result of (|D_o|, |D_e|, dim, K) and the settings."""
+    if spec.reference_cache is None:
+        return None
+    name = (
+        f"exact_{spec.n_imperfect}x{spec.n_expert}_d{spec.dim}_k{k}_s{spec.seed}_delta{spec.delta}_"
+        f"{spec.mode}_{spec.dtype}.npz"
+    )
+    return Path(spec.reference_cache) / name
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -636,6 +769,26 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="seconds per (|D_o|, |D_e|) worker; measurements finished before it are kept",
     )
+    parser.add_argument(
+        "--dim",
+        type=int,
+        default=LATENT_DIM,
+        help="latent dimension of the synthetic data (default %(default)s)",
+    )
+    parser.add_argument(
+        "--backend",
+        nargs="+",
+        default=["exact"],
+        choices=["exact", "faiss"],
+        help="search backends to compare (default: exact alone, the one-pass ratio table); with faiss, "
+        "one table of time, speed-up, Jaccard vs exact and peak RSS per backend",
+    )
+    parser.add_argument("--faiss-index", default=defaults.faiss_index, choices=["auto", "flat", "ivf"])
+    parser.add_argument("--faiss-nprobe", type=int, default=defaults.faiss_nprobe)
+    parser.add_argument(
+        "--reference-cache",
+        help="folder keeping each exact result of a --backend run, reused (not rerun) when present",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     return parser
 
@@ -663,6 +816,8 @@ def validate_search_settings(args: argparse.Namespace, ks: list[int]) -> None:
         reference_chunk=args.reference_chunk,
         device=args.device,
         dtype=args.dtype,
+        faiss_index=args.faiss_index,
+        faiss_nprobe=args.faiss_nprobe,
     ).validate()
 
 
@@ -678,7 +833,7 @@ def print_preamble(args: argparse.Namespace, argv: Sequence[str] | None, element
         f"{_mib(args.query_chunk * args.reference_chunk * element)} MiB)"
     )
     print(
-        f"- data: synthetic latents (dim {LATENT_DIM}, {TASK_DIM}-d task state), random-walk episodes of "
+        f"- data: synthetic latents (dim {args.dim}, {TASK_DIM}-d task state), random-walk episodes of "
         f"100-200 frames, seed {args.seed}"
     )
     print(f"- peak memory: {memory_method()}, after gc + malloc_trim; one worker process per (|D_o|, |D_e|)")
@@ -808,7 +963,71 @@ def worker_spec(args: argparse.Namespace, n_o: int, n_e: int, ks: list[int]) -> 
         args.mode,
         args.seed,
         args.min_time,
+        args.dim,
+        list(dict.fromkeys(args.backend)),
+        args.faiss_index,
+        args.faiss_nprobe,
+        args.reference_cache,
     )
+
+
+def backend_header() -> list[str]:
+    """Column names of the ``--backend`` table."""
+    return [
+        "|D_o|",
+        "|D_e|",
+        "K",
+        "backend",
+        "retrieved (% D_o)",
+        "seconds",
+        "speed-up vs exact",
+        "Jaccard vs exact",
+        "agreement (sample)",
+        "peak RSS MiB",
+        "ΔRSS MiB",
+    ]
+
+
+def add_backend_pair(report: Report, n_o: int, n_e: int, spec: WorkerSpec, res: dict[str, Any]) -> None:
+    """Adds one pair's ``--backend`` rows (one per K and backend) and notes to ``report``."""
+    pair = f"|D_o|={_count(n_o)} x |D_e|={_count(n_e)}"
+    if "error" in res:
+        report.notes.append(f"{pair}: {res['error']}")
+    for k in spec.ks:
+        exact = res.get(f"k={k}/exact")
+        for backend in spec.backends:
+            s = res.get(f"k={k}/{backend}")
+            if s is None:
+                report.rows.append([_count(n_o), _count(n_e), str(k), backend, "not finished"] + ["-"] * 6)
+                continue
+            extra = s["extra"]
+            speedup = f"{exact['seconds'] / s['seconds']:.1f}x" if exact and backend != "exact" else "-"
+            agreement = extra.get("agreement")
+            report.rows.append(
+                [
+                    _count(n_o),
+                    _count(n_e),
+                    str(k),
+                    backend + (" (cached)" if "cached" in extra else ""),
+                    f"{extra['retrieved']} ({100 * extra['retrieved'] / n_o:.1f}%)",
+                    f"{s['seconds']:.2f}",
+                    speedup,
+                    f"{extra['jaccard']:.4f}" if "jaccard" in extra else "-",
+                    f"{agreement['final_agreement']:.4f}" if agreement else "-",
+                    _mib(s.get("peak_rss", 0)),
+                    _mib(s["rss_growth"]),
+                ]
+            )
+            phases = ", ".join(f"{p} {v:.2f} s" for p, v in extra["phase_seconds"].items())
+            note = f"{pair}, K={k}, {backend}: radius {extra['radius']:.4f}, per step {extra['counts']}"
+            note += f"; {phases}"
+            if agreement:
+                note += (
+                    f"; sample of {agreement['sample_size']}: F_0 verdict agreement "
+                    f"{agreement['expert_agreement']:.4f}, max relative error of the nearest-expert distance "
+                    f"{agreement['max_relative_error']:.2e} (mean {agreement['mean_relative_error']:.2e})"
+                )
+            report.notes.append(note + f"; best of {s['repeats']} run(s)")
 
 
 def run_grid(
@@ -824,10 +1043,14 @@ def run_grid(
                     f"{pair}: skipped, {n_o * n_e:.1e} distances per pass > --max-pairs {args.max_pairs:.0e}"
                 )
                 continue
+            spec = worker_spec(args, n_o, n_e, ks)
             with Stopwatch() as watch:
-                res = run_pair(worker_spec(args, n_o, n_e, ks), args.timeout)
+                res = run_pair(spec, args.timeout)
             print(f"[{pair}: {watch.seconds:.1f} s]", file=sys.stderr, flush=True)
-            add_pair(report, n_o, n_e, ks, res, cuda)
+            if spec.backends == ["exact"]:
+                add_pair(report, n_o, n_e, ks, res, cuda)
+            else:
+                add_backend_pair(report, n_o, n_e, spec, res)
     return report
 
 
@@ -854,7 +1077,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     print_preamble(args, argv, element)
     with Stopwatch() as total:
         report = run_grid(args, sizes, experts, ks, cuda)
-        print_results(report, table_header(cuda), element)
+        if args.backend == ["exact"]:
+            print_results(report, table_header(cuda), element)
+        else:
+            print(_markdown_table(backend_header(), report.rows))
+            print(
+                "\n*speed-up* = exact seconds / backend seconds (same worker, or the cached exact run); "
+                "*Jaccard* = |A ∩ B| / |A ∪ B| of the retrieved sets; *agreement* = fraction of a random "
+                "sample whose within-radius verdict matches exact distances to the final reference set; "
+                "*peak RSS* = the worker's peak resident set during the call (inputs included)."
+            )
+            if report.notes:
+                print()
+                for note in report.notes:
+                    print(f"- {note}")
     print(f"\nTotal wall time {total.seconds:.0f} s.")
     return 0
 

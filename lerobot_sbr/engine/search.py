@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -15,6 +16,15 @@ from lerobot_sbr.errors import ParameterError, SBRError
 
 SearchMode = Literal["literal", "trace"]
 SEARCH_MODES: tuple[str, ...] = ("literal", "trace")
+SearchBackend = Literal["exact", "faiss"]
+SEARCH_BACKENDS: tuple[str, ...] = ("exact", "faiss")
+FaissIndexKind = Literal["auto", "flat", "ivf"]
+FAISS_INDEX_KINDS: tuple[str, ...] = ("auto", "flat", "ivf")
+
+NO_SPREAD_MESSAGE = (
+    "Every imperfect frame is equally far from the expert set, so F is undefined; "
+    "the states (or the embedding) carry no information to search with."
+)
 
 logger = logging.getLogger(__name__)
 
@@ -32,6 +42,15 @@ class SearchConfig:
         reference_chunk: Reference frames per distance block (a block holds query x reference floats).
         device: Torch device for the distance computations.
         dtype: ``float32`` or ``float64`` for the distance computations.
+        backend: ``exact`` (every distance, chunked torch) or ``faiss`` (faiss-cpu indexes, borderline frames
+            decided by exact distances; see :mod:`lerobot_sbr.engine.faiss_search`).
+        faiss_index: ``faiss`` only: ``flat`` (exact faiss scans), ``ivf`` (inverted lists) or ``auto`` (flat
+            up to :data:`~lerobot_sbr.engine.faiss_search.FLAT_MAX` vectors, IVF above).
+        faiss_nprobe: ``faiss`` only: inverted lists scanned per query of an IVF index.
+        faiss_margin: ``faiss`` only: frames whose distance is within this fraction of the radius r are
+            checked with exact distances; the range queries also reach r (1 + margin).
+        agreement_sample: ``faiss`` only: imperfect frames whose distances are recomputed exactly after the
+            search to measure the agreement (:class:`BackendAgreement`); 0 skips it.
     """
 
     delta: float = 0.95
@@ -42,6 +61,11 @@ class SearchConfig:
     reference_chunk: int = 2048
     device: str = "cpu"
     dtype: str = "float32"
+    backend: SearchBackend = "exact"
+    faiss_index: FaissIndexKind = "auto"
+    faiss_nprobe: int = 16
+    faiss_margin: float = 0.01
+    agreement_sample: int = 1000
 
     def __post_init__(self) -> None:
         self.validate()
@@ -64,6 +88,45 @@ class SearchConfig:
                 raise ParameterError(name, f"{name} must be >= 1, got {getattr(self, name)}.")
         if self.dtype not in ("float32", "float64"):
             raise ParameterError("dtype", f"dtype must be float32 or float64, got {self.dtype!r}.")
+        if self.backend not in SEARCH_BACKENDS:
+            raise ParameterError(
+                "backend", f"backend must be one of {', '.join(SEARCH_BACKENDS)}, got {self.backend!r}."
+            )
+        if self.faiss_index not in FAISS_INDEX_KINDS:
+            raise ParameterError(
+                "faiss_index",
+                f"faiss_index must be one of {', '.join(FAISS_INDEX_KINDS)}, got {self.faiss_index!r}.",
+            )
+        if int(self.faiss_nprobe) != self.faiss_nprobe or self.faiss_nprobe < 1:
+            raise ParameterError(
+                "faiss_nprobe", f"faiss_nprobe must be an integer >= 1, got {self.faiss_nprobe}."
+            )
+        if not 0 <= self.faiss_margin < 1:
+            raise ParameterError("faiss_margin", f"faiss_margin must be in [0, 1), got {self.faiss_margin}.")
+        if int(self.agreement_sample) != self.agreement_sample or self.agreement_sample < 0:
+            raise ParameterError(
+                "agreement_sample", f"agreement_sample must be an integer >= 0, got {self.agreement_sample}."
+            )
+
+
+@dataclass(frozen=True)
+class BackendAgreement:
+    """How an approximate backend's distances agree with exact ones on a random sample of imperfect frames.
+
+    Attributes:
+        sample_size: Imperfect frames in the sample.
+        expert_agreement: Fraction whose verdict "within r of the expert set" (F_0 > δ) is the exact one.
+        final_agreement: Fraction whose verdict "within r of the final reference set" (experts and every
+            frame the search retrieved) is the exact one.
+        max_relative_error: Largest |d - d_exact| / d_exact of the nearest-expert distance over the sample.
+        mean_relative_error: Mean of the same.
+    """
+
+    sample_size: int
+    expert_agreement: float
+    final_agreement: float
+    max_relative_error: float
+    mean_relative_error: float
 
 
 @dataclass
@@ -81,6 +144,9 @@ class SearchResult:
         reached_counts: Frames reached (F > δ) among the candidates' successors at each step.
         expert_like: Frames with F_0 > δ (within r of the expert set itself); shape (N_o,).
         seconds: Wall time per phase.
+        backend: The backend that computed the distances (``SearchConfig.backend``).
+        agreement: For an approximate backend, its agreement with exact distances on a sample; None for
+            ``exact`` or when ``SearchConfig.agreement_sample`` is 0.
     """
 
     step: np.ndarray
@@ -93,6 +159,8 @@ class SearchResult:
     reached_counts: list[int]
     expert_like: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
+    backend: str = "exact"
+    agreement: BackendAgreement | None = None
 
     @property
     def retrieved(self) -> np.ndarray:
@@ -170,8 +238,14 @@ def distance_noise(expert: torch.Tensor, imperfect: torch.Tensor, d_max: float) 
     """
     if d_max <= 0:
         return 0.0
-    eps = torch.finfo(expert.dtype).eps
     norm = max(float(expert.norm(dim=1).max()), float(imperfect.norm(dim=1).max()))
+    return noise_from_norm(torch.finfo(expert.dtype).eps, norm, d_max)
+
+
+def noise_from_norm(eps: float, norm: float, d_max: float) -> float:
+    """:func:`distance_noise` from the machine epsilon and the largest centred norm of either set."""
+    if d_max <= 0:
+        return 0.0
     return 8 * eps * (d_max + 2 * norm * norm / d_max)
 
 
@@ -208,6 +282,8 @@ def backward_search(
     z_e, z_o, episode_index = _checked_inputs(
         expert_latents, imperfect_latents, imperfect_episode_index, config
     )
+    if config.backend == "faiss":
+        return _faiss_backward_search(z_e, z_o, episode_index, config)
     # cdist's matrix-product form loses small distances between points far from the origin; centring keeps
     # float32 results close to the exact ones without changing any distance.
     center = (z_e.sum(0) + z_o.sum(0)) / (len(z_e) + len(z_o))
@@ -220,15 +296,79 @@ def backward_search(
     d = dist.double().cpu().numpy()
     d_min, d_max = float(d.min()), float(d.max())
     if d_max - d_min <= distance_noise(z_e, z_o, d_max):
-        raise SBRError(
-            "Every imperfect frame is equally far from the expert set, so F is undefined; "
-            "the states (or the embedding) carry no information to search with."
-        )
+        raise SBRError(NO_SPREAD_MESSAGE)
     radius = d_max - config.delta * (d_max - d_min)
     t1 = time.perf_counter()
-    trace = _search_steps(z_o, dist, d, d_min, d_max, episode_index, config)
+
+    def add_references(new: np.ndarray) -> np.ndarray:
+        new_t = torch.as_tensor(new, device=config.device)
+        nearest_distances(z_o, z_o[new_t], config.query_chunk, config.reference_chunk, out=dist)
+        dist[new_t] = 0
+        return dist.double().cpu().numpy()
+
+    trace = _search_steps(d, d_min, d_max, episode_index, config, add_references)
     timings["search_steps"] = time.perf_counter() - t1
     logger.info("SBR search: radius %.4f, retrieved per step %s", radius, trace.counts)
+    return _result(trace, radius, d_min, d_max, config, timings)
+
+
+def _faiss_backward_search(
+    z_e: torch.Tensor, z_o: torch.Tensor, episode_index: np.ndarray, config: SearchConfig
+) -> SearchResult:
+    """:func:`backward_search` with the ``faiss`` backend (see :mod:`lerobot_sbr.engine.faiss_search`).
+
+    Args:
+        z_e: Expert embeddings (not centred), shape (N_e, D).
+        z_o: Imperfect embeddings (not centred), shape (N_o, D).
+        episode_index: Episode of each imperfect frame.
+        config: The search parameters.
+    """
+    from lerobot_sbr.engine.faiss_search import FaissReferenceSearch, faiss_threads
+
+    center = (z_e.sum(0) + z_o.sum(0)) / (len(z_e) + len(z_o))
+    timings: dict[str, float] = {}
+    with faiss_threads(torch.get_num_threads()):
+        t0 = time.perf_counter()
+        search = FaissReferenceSearch(
+            z_e,
+            z_o,
+            center,
+            index_kind=config.faiss_index,
+            nprobe=config.faiss_nprobe,
+            margin=config.faiss_margin,
+            query_chunk=config.query_chunk,
+            reference_chunk=config.reference_chunk,
+            agreement_sample=config.agreement_sample,
+        )
+        timings["index"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        d = search.expert_distances()
+        d_min, d_max = float(d.min()), float(d.max())
+        if d_max - d_min <= noise_from_norm(torch.finfo(z_e.dtype).eps, search.max_norm, d_max):
+            raise SBRError(NO_SPREAD_MESSAGE)
+        radius = d_max - config.delta * (d_max - d_min)
+        d = search.start(radius)
+        timings["expert_pass"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        trace = _search_steps(d, d_min, d_max, episode_index, config, search.add_references)
+        timings["search_steps"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        agreement = search.agreement()
+        if agreement is not None:
+            timings["agreement"] = time.perf_counter() - t0
+    logger.info("SBR search (faiss): radius %.4f, retrieved per step %s", radius, trace.counts)
+    return _result(trace, radius, d_min, d_max, config, timings, agreement)
+
+
+def _result(
+    trace: _StepTrace,
+    radius: float,
+    d_min: float,
+    d_max: float,
+    config: SearchConfig,
+    timings: dict[str, float],
+    agreement: BackendAgreement | None = None,
+) -> SearchResult:
     return SearchResult(
         step=trace.step,
         weight=step_weights(trace.step, config.gamma),
@@ -240,6 +380,8 @@ def backward_search(
         reached_counts=trace.reached_counts,
         expert_like=trace.expert_like,
         seconds=timings,
+        backend=config.backend,
+        agreement=agreement,
     )
 
 
@@ -286,24 +428,23 @@ class _StepTrace(NamedTuple):
 
 
 def _search_steps(
-    z_o: torch.Tensor,
-    dist: torch.Tensor,
     d: np.ndarray,
     d_min: float,
     d_max: float,
     episode_index: np.ndarray,
     config: SearchConfig,
+    add_references: Callable[[np.ndarray], np.ndarray],
 ) -> _StepTrace:
     """Runs up to K steps, each retrieving the unretrieved predecessors of reached frames.
 
     Args:
-        z_o: Centred imperfect embeddings, shape (N_o, D).
-        dist: Distance of each imperfect frame to the expert set, updated in place to the reference set.
-        d: ``dist`` as float64 numpy.
+        d: Distance (float64) of each imperfect frame to the expert set.
         d_min: Smallest expert distance, fixed for all steps.
         d_max: Largest expert distance, fixed for all steps.
         episode_index: Episode of each imperfect frame.
         config: The search parameters.
+        add_references: Adds the rows it is given (the frames one step retrieved) to the reference set and
+            returns every frame's distance to the grown set.
     """
     span = d_max - d_min
     has_pred = predecessor_valid(episode_index)
@@ -319,10 +460,7 @@ def _search_steps(
         if len(new) == 0:
             break
         step[new] = k
-        new_t = torch.as_tensor(new, device=config.device)
-        nearest_distances(z_o, z_o[new_t], config.query_chunk, config.reference_chunk, out=dist)
-        dist[new_t] = 0
-        d = dist.double().cpu().numpy()
+        d = add_references(new)
     return trace
 
 

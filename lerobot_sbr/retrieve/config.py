@@ -23,7 +23,7 @@ from typing import Any
 from lerobot_sbr.datasets.camera_features import IMAGE_FEATURES, ImageFeatureOptions
 from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.engine.ilid import IlidConfig
-from lerobot_sbr.engine.search import SEARCH_MODES, SearchConfig
+from lerobot_sbr.engine.search import SEARCH_BACKENDS, SEARCH_MODES, SearchConfig
 from lerobot_sbr.engine.world_model_training import ENCODER_MODES, WorldModelConfig
 from lerobot_sbr.errors import SBRError
 
@@ -157,6 +157,18 @@ class RetrieveOptions:
             parameter="mode",
         ),
     )
+    search_backend: str = _option(
+        "exact",
+        Flag(
+            "--search-backend",
+            SEARCH,
+            "'exact' computes every distance (chunked torch, on --device); 'faiss' uses faiss-cpu indexes "
+            "(pip install faiss-cpu) and checks borderline frames exactly, for millions of frames; the "
+            "report gives its agreement with exact on a sample.",
+            choices=SEARCH_BACKENDS,
+            parameter="backend",
+        ),
+    )
     context_before: int = _option(
         0,
         Flag(
@@ -283,7 +295,14 @@ class RetrieveOptions:
 
     def search_config(self, delta: float) -> SearchConfig:
         """The backward search's config for one δ (validated)."""
-        config = SearchConfig(delta=delta, k=self.k, gamma=self.gamma, mode=self.search, device=self.device)
+        config = SearchConfig(
+            delta=delta,
+            k=self.k,
+            gamma=self.gamma,
+            mode=self.search,
+            backend=self.search_backend,
+            device=self.device,
+        )
         config.validate()
         return config
 

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Iterator
@@ -452,6 +453,7 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "k": opts.k,
         "gamma": opts.gamma,
         "search": opts.search,
+        "search_backend": opts.search_backend,
         "method": opts.method,
         "encoder": opts.encoder if opts.method == "sbr" else None,
         "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
@@ -669,6 +671,8 @@ def _search_summary(result: SearchResult) -> dict:
         "num_retrieved": result.num_retrieved,
         "num_expert_like": int(result.expert_like.sum()),
         "seconds": {k: round(v, 4) for k, v in result.seconds.items()},
+        "backend": result.backend,
+        "agreement_with_exact": None if result.agreement is None else dataclasses.asdict(result.agreement),
     }
 
 
