@@ -467,16 +467,7 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     )
     emit("one_pass", asdict(one_pass))
     for k in spec.ks:
-        config = SearchConfig(
-            delta=spec.delta,
-            k=k,
-            gamma=spec.gamma,
-            mode=spec.mode,  # type: ignore[arg-type]
-            query_chunk=spec.query_chunk,
-            reference_chunk=spec.reference_chunk,
-            device=spec.device,
-            dtype=spec.dtype,
-        )
+        config = search_config(spec, k)
         m, result = measure(
             lambda config=config: backward_search(
                 data.expert, data.imperfect, data.imperfect_episode_index, config
@@ -493,6 +484,25 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
         }
         del result
         emit(f"k={k}", asdict(m))
+
+
+def search_config(spec: WorkerSpec, k: int, backend: str = "exact"):
+    """The worker's :class:`SearchConfig` for K = ``k`` and ``backend``."""
+    from lerobot_sbr.engine.search import SearchConfig
+
+    return SearchConfig(
+        delta=spec.delta,
+        k=k,
+        gamma=spec.gamma,
+        mode=spec.mode,  # type: ignore[arg-type]
+        query_chunk=spec.query_chunk,
+        reference_chunk=spec.reference_chunk,
+        device=spec.device,
+        dtype=spec.dtype,
+        backend=backend,  # type: ignore[arg-type]
+        faiss_index=spec.faiss_index,  # type: ignore[arg-type]
+        faiss_nprobe=spec.faiss_nprobe,
+    )
 
 
 def run_backend_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) -> None:
@@ -515,19 +525,7 @@ def run_backend_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], N
     )
 
     def config(backend: str, k: int) -> SearchConfig:
-        return SearchConfig(
-            delta=spec.delta,
-            k=k,
-            gamma=spec.gamma,
-            mode=spec.mode,  # type: ignore[arg-type]
-            query_chunk=spec.query_chunk,
-            reference_chunk=spec.reference_chunk,
-            device=spec.device,
-            dtype=spec.dtype,
-            backend=backend,  # type: ignore[arg-type]
-            faiss_index=spec.faiss_index,  # type: ignore[arg-type]
-            faiss_nprobe=spec.faiss_nprobe,
-        )
+        return search_config(spec, k, backend)
 
     for backend in spec.backends:  # warm-up (thread pools, kernels), outside the measurements
         backward_search(
