@@ -71,6 +71,8 @@ class RetrievalReport(_FieldMapping):
         parameters: Every retrieval parameter (``delta``, ``k``, ``gamma``, ``method``, ``world_model``...).
         world_model_training: The world model's training log, or None.
         search: Per δ (as a string): radius, d_min, d_max, counts per step, seconds.
+        delta_selection: With ``--delta auto``: the criterion, its value per candidate δ and the chosen δ;
+            None for a fixed δ.
         versions: Package versions.
         segments: The retrieved segments with their output episode (not in a dry run).
         expert_output_episodes: Where each expert episode went in the output (not in a dry run).
@@ -93,6 +95,7 @@ class RetrievalReport(_FieldMapping):
     parameters: dict = _UNSET
     world_model_training: dict | None = _UNSET
     search: dict = _UNSET
+    delta_selection: dict | None = _UNSET
     versions: dict = _UNSET
     segments: list[dict] = _UNSET
     expert_output_episodes: list[dict] = _UNSET

@@ -22,6 +22,7 @@ from typing import Any
 
 from lerobot_sbr.datasets.camera_features import IMAGE_FEATURES, ImageFeatureOptions
 from lerobot_sbr.devices import AUTO, resolve_device
+from lerobot_sbr.engine.delta_selection import CRITERIA
 from lerobot_sbr.engine.ilid import IlidConfig
 from lerobot_sbr.engine.search import SEARCH_BACKENDS, SEARCH_MODES, SearchConfig
 from lerobot_sbr.engine.world_model_training import ENCODER_MODES, WorldModelConfig
@@ -59,6 +60,7 @@ class Flag:
         parameter: The engine-config field the option sets, when its name differs from the option's (for
             ``--search``: SearchConfig's ``mode``), so a ``ParameterError`` about it names this flag.
         negate: A switch that sets the option to False (``--no-progress`` for ``progress``).
+        words: Strings a number-valued option takes beside numbers (``--delta auto``).
     """
 
     name: str
@@ -67,6 +69,7 @@ class Flag:
     choices: tuple[str, ...] | None = None
     parameter: str | None = None
     negate: bool = False
+    words: tuple[str, ...] = ()
 
     @property
     def dest(self) -> str:
@@ -82,6 +85,9 @@ def _option(default: Any = MISSING, flag: Flag | None = None, factory: Any = MIS
 def _nested(factory: type, flags: dict[str, Flag]) -> Any:
     """A field holding a config dataclass whose fields listed in ``flags`` are set by those flags."""
     return field(default_factory=factory, metadata={"flags": flags})
+
+
+AUTO_DELTA = "auto"
 
 
 @dataclass
@@ -136,13 +142,27 @@ class RetrieveOptions:
             parameter="threshold",
         ),
     )
-    deltas: list[float] = _option(
+    deltas: list[float | str] = _option(
         factory=lambda: [0.95],
         flag=Flag(
             "--delta",
             SEARCH,
-            "Threshold δ in [0, 1) on F; several values only with --dry-run.",
+            "Threshold δ in [0, 1) on F, or 'auto' (chosen from the data by --delta-criterion); several "
+            "values only with --dry-run.",
             parameter="delta",
+            words=(AUTO_DELTA,),
+        ),
+    )
+    delta_criterion: str = _option(
+        "holdout",
+        Flag(
+            "--delta-criterion",
+            SEARCH,
+            "--delta auto: 'holdout' keeps the candidate δ whose experts + retrieved frames best predict "
+            "held-out experts' actions (a ridge fit on the states); 'expert_spread' sets the radius to the "
+            "experts' median distance to other expert episodes.",
+            choices=CRITERIA,
+            parameter="criterion",
         ),
     )
     k: int = _option(10, Flag("--k", SEARCH, "Search steps K >= 1."))
@@ -333,7 +353,10 @@ class RetrieveOptions:
                 f"Several --delta values ({self.deltas}) are only allowed with --dry-run; pick one to write."
             )
         for delta in self.deltas:
-            self.search_config(delta)
+            if delta != AUTO_DELTA:
+                self.search_config(delta)
+        if AUTO_DELTA in self.deltas and self.method == "ilid":
+            raise SBRError("--delta auto chooses δ for --method sbr; ILID has no δ (use --ilid-threshold).")
         if self.method == "ilid":
             self.ilid_config()
         elif self.encoder not in ENCODER_MODES:
@@ -495,7 +518,7 @@ def add_option_flags(parser: argparse.ArgumentParser) -> None:
         else:
             kwargs["choices"] = flag.choices
             kwargs["nargs"] = "+" if is_list else None
-            kwargs["type"] = None if item is str else item
+            kwargs["type"] = _word_or_number(flag.words) if flag.words else None if item is str else item
             kwargs["metavar"] = None if flag.choices else flag.dest.upper()
         groups[flag.group].add_argument(flag.name, help=_help(option), **kwargs)
         alias = snake_alias(flag)
@@ -531,8 +554,28 @@ def _load_config_text(path: Path) -> Any:
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
 
 
+def _word_or_number(words: tuple[str, ...]):
+    """argparse's type for a number flag that also takes ``words``."""
+
+    def parse(text: str) -> float | str:
+        if text in words:
+            return text
+        try:
+            return float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is neither a number nor {' / '.join(words)}"
+            ) from None
+
+    return parse
+
+
 def _checked_item(value: Any, item: type, key: str, path: Path, flag: Flag) -> Any:
     """One ``--config`` value checked against the flag's type (JSON/YAML types, no conversion from text)."""
+    if flag.words:
+        if value in flag.words:
+            return value
+        item = float
     if item is bool:
         ok = isinstance(value, bool)
     elif item is int:

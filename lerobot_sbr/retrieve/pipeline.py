@@ -38,6 +38,12 @@ from lerobot_sbr.datasets.retrieval_output import (
 )
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
+from lerobot_sbr.engine.delta_selection import (
+    AutoDeltaConfig,
+    DeltaChoice,
+    choose_by_expert_spread,
+    choose_by_holdout,
+)
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
@@ -45,7 +51,7 @@ from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_action
 from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
-from lerobot_sbr.retrieve.config import RetrieveOptions
+from lerobot_sbr.retrieve.config import AUTO_DELTA, RetrieveOptions
 from lerobot_sbr.retrieve.distributed import embed_shards, launched_group
 from lerobot_sbr.retrieve.output_order import order_output_episodes, output_episode_numbers
 from lerobot_sbr.versions import package_versions
@@ -207,9 +213,11 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome | None:
     _split_camera_time(timings, pool.camera_stats)
     with _timed(timings, "world_model"):
         latents, training = handle_embed(pool, opts)
+    opts, delta_choice = handle_delta_choice(pool, latents, opts)
     results = handle_search(pool, latents, opts)
     timings["search"] = sum(sum(r.seconds.values()) for r in results.values())
     report = handle_report(pool, training, results, opts)
+    report.delta_selection = None if delta_choice is None else delta_choice.to_dict()
     outcome = RetrieveOutcome(
         results=results,
         segments=[],
@@ -356,9 +364,7 @@ def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, Trainin
     Returns:
         The embedding of every row, (N, D), and the world model's training log (None without training).
     """
-    names = [name for name, _ in pool.main.blocks]
-    states = BlockStandardizer.fit(pool.states, pool.main.block_dims, names).transform(pool.states)
-    actions = standardize_actions(pool.actions)
+    states, actions = _standardized(pool)
     if opts.method == "ilid":
         if pool.images is not None:
             raise SBRError(
@@ -381,6 +387,39 @@ def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, Trainin
         pool.images,
     )
     return latents, training
+
+
+def _standardized(pool: Pool) -> tuple[np.ndarray, np.ndarray]:
+    """The states (per block) and actions of every row, standardised."""
+    names = [name for name, _ in pool.main.blocks]
+    states = BlockStandardizer.fit(pool.states, pool.main.block_dims, names).transform(pool.states)
+    return states, standardize_actions(pool.actions)
+
+
+def handle_delta_choice(
+    pool: Pool, latents: np.ndarray, opts: RetrieveOptions
+) -> tuple[RetrieveOptions, DeltaChoice | None]:
+    """With ``--delta auto``: δ chosen from the data alone (:mod:`lerobot_sbr.engine.delta_selection`),
+    returned in options whose ``deltas`` hold it instead of ``auto``; else the options as they are."""
+    if AUTO_DELTA not in opts.deltas:
+        return opts, None
+    e, o = pool.expert_rows, pool.imperfect_rows
+    config = AutoDeltaConfig(criterion=opts.delta_criterion, seed=opts.world_model.seed)
+    if config.criterion == "expert_spread":
+        choice = choose_by_expert_spread(latents[e], pool.episode_index[e], latents[o], config)
+    else:
+        states, actions = _standardized(pool)
+        choice = choose_by_holdout(
+            (latents[e], latents[o]),
+            (states[e], states[o]),
+            (actions[e], actions[o]),
+            (pool.episode_index[e], pool.episode_index[o]),
+            opts.search_config(config.candidates[0]),
+            config,
+        )
+    logger.info("--delta auto (%s): δ = %g", choice.criterion, choice.delta)
+    deltas = list(dict.fromkeys(choice.delta if d == AUTO_DELTA else d for d in opts.deltas))
+    return dataclasses.replace(opts, deltas=deltas), choice
 
 
 def handle_search(pool: Pool, latents: np.ndarray, opts: RetrieveOptions) -> dict[float, SearchResult]:
@@ -719,12 +758,23 @@ def weights_line(unweighted: bool) -> str:
     )
 
 
+def _delta_choice_lines(selection: dict | None) -> list[str]:
+    """What ``--delta auto`` compared and chose (nothing for a fixed δ)."""
+    if not selection:
+        return []
+    what = "held-out action MSE" if selection["criterion"] == "holdout" else "|radius - expert radius|"
+    scores = ", ".join(f"{d}: {v:.4g}" for d, v in selection["scores"].items())
+    chosen = selection["delta"]
+    return [f"--delta auto ({selection['criterion']}, {what} per candidate: {scores}) chose δ={chosen:g}."]
+
+
 def summary_lines(outcome: RetrieveOutcome) -> list[str]:
     """A human-readable summary of a run (dry run: per δ)."""
     lines = [
         f"Expert: {outcome.num_expert_episodes} episodes, {outcome.num_expert_frames} frames; imperfect: "
         f"{outcome.num_imperfect_frames} frames."
     ]
+    lines += _delta_choice_lines(outcome.report.delta_selection)
     lines.append(f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7}  retrieved per step")
     for delta, r in outcome.results.items():
         lines.append(

@@ -76,6 +76,9 @@ _WRONG = {
 
 def _wrong_values(option):
     item, is_list = _value_type(option.type)
+    if option.flag.words:  # a number or one of these words (--delta auto)
+        text = st.text(max_size=5).filter(lambda t: t not in option.flag.words)
+        return st.one_of(text, st.booleans(), st.lists(text, min_size=1))
     strategy = _WRONG[item]
     if is_list and item is float:
         strategy = st.one_of(st.text(max_size=5), st.booleans(), st.lists(st.text(max_size=3), min_size=1))
@@ -139,6 +142,8 @@ def _flag_argv(option, name: str) -> list[str]:
     item, is_list = _value_type(option.type)
     if item is bool:
         return [name]
+    if option.flag.words:
+        return [name, option.flag.words[0]]
     value = option.flag.choices[0] if option.flag.choices else {int: "3", float: "0.5", str: "x"}[item]
     return [name, value]
 
