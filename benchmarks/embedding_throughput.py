@@ -10,6 +10,10 @@ speed does not depend on the values), then measures in one run:
 Targets: extraction >= 0.8x bare forward; warm re-run < 5% of the cold one.
 
 Run: ``OMP_NUM_THREADS=2 python benchmarks/embedding_throughput.py [--episodes 10] [--image-size 96]``
+
+On a GPU machine (the prepared device check of issue 16; decoding in 4 DataLoader workers, fp16 autocast)::
+
+    python benchmarks/embedding_throughput.py --device cuda --decode-workers 4 --image-size 480 --episodes 20
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--decode-workers", type=int, default=None, help="Default: 0 on CPU, up to 4 on GPU.")
     parser.add_argument("--kind", default="r3m18", choices=["r3m18", "scratch"])
     return parser.parse_args(argv)
 
@@ -69,6 +74,7 @@ def time_extraction(source, args: argparse.Namespace, weights: Path, cache_dir: 
         cache_dir=str(cache_dir),
         device=args.device,
         batch_size=args.batch_size,
+        decode_workers=args.decode_workers,
         progress=False,
     )
     with Stopwatch() as watch:
@@ -109,8 +115,8 @@ def print_report(
     )
     print(
         f"- data: {n} frames of {args.image_size}x{args.image_size} AV1 video, batch {args.batch_size}; "
-        f"decode {stats.get('decode_s', 0):.2f} s, "
-        f"encode {stats.get('encode_s', 0):.2f} s of the cold run\n"
+        f"decode {stats.get('decode_s', 0):.2f} s (waited {stats.get('decode_wait_s', 0):.2f} s), "
+        f"encode {stats.get('encode_s', 0):.2f} s of the cold run, decode workers {args.decode_workers}\n"
     )
     print("| measurement | seconds | frames/s | ratio | target |")
     print("|---|---:|---:|---:|---|")
