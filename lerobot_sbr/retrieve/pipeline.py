@@ -16,6 +16,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -233,7 +234,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome | None:
     if target is None:
         report.timings_s = _rounded(timings)
         return outcome
-    outcome.output_repo_id, outcome.output_root = target
+    outcome.output_repo_id, outcome.output_root = target.repo_id, target.root
     result = results[opts.deltas[0]]
     episodes, outcome.segments = handle_output_episodes(pool, result, opts)
     _add_output_to_report(report, pool, result, episodes, outcome.segments, target, opts)
@@ -260,17 +261,21 @@ def _split_camera_time(timings: dict[str, float], camera_stats: dict) -> None:
     timings["decode"], timings["features"] = decode, encode
 
 
-def handle_target(opts: RetrieveOptions) -> tuple[str, Path]:
+class OutputTarget(NamedTuple):
+    """Where the output goes: its repo id, its folder, and the parent folders created for it (removed if
+    the run fails)."""
+
+    repo_id: str
+    root: Path
+    created_parents: list[Path]
+
+
+def handle_target(opts: RetrieveOptions) -> OutputTarget:
     """The output repo id and folder, checked before any work: leftovers of killed runs on it are cleaned
     up, and the folder must be new (or ``--force``) and creatable."""
     repo_id, root = resolve_output(opts)
     recover_leftovers(root)
-    _CREATED_PARENTS[root] = check_output_location(root, opts.force)
-    return repo_id, root
-
-
-# Output folder -> the parent folders check_output_location created for it (removed when the run fails).
-_CREATED_PARENTS: dict[Path, list[Path]] = {}
+    return OutputTarget(repo_id, root, check_output_location(root, opts.force))
 
 
 def read_sources(opts: RetrieveOptions) -> list[SourceData]:
@@ -579,7 +584,7 @@ def _add_output_to_report(
     result: SearchResult,
     episodes: list[OutputEpisode],
     segments: list[Segment],
-    target: tuple[str, Path],
+    target: OutputTarget,
     opts: RetrieveOptions,
 ) -> None:
     """Adds what the output holds to ``report``: segments, expert episodes, per-episode counts, totals, and
@@ -598,8 +603,8 @@ def _add_output_to_report(
     ]
     report.per_source_episode = _per_episode_counts(result, pool.episode_index[pool.imperfect_rows], segments)
     report.output = {
-        "repo_id": target[0],
-        "root": str(target[1]),
+        "repo_id": target.repo_id,
+        "root": str(target.root),
         "num_episodes": len(episodes),
         "num_frames": int(sum(e.length for e in episodes)),
         "weighted_policies": list(WEIGHTED_POLICIES),
@@ -633,7 +638,7 @@ def _frame_arrays(pool: Pool, latents: np.ndarray, result: SearchResult, delta: 
 
 
 def handle_write(
-    target: tuple[str, Path],
+    target: OutputTarget,
     pool: Pool,
     episodes: list[OutputEpisode],
     report: RetrievalReport,
@@ -646,7 +651,7 @@ def handle_write(
     then moves it to the output folder (nothing is left behind on an error).
 
     Args:
-        target: The output repo id and folder.
+        target: The output repo id and folder, and the parent folders created for it.
         pool: The rows; the expert source's dataset is the template of the output's features.
         episodes: The output episodes, in order.
         report: The report; gets the timings before it is saved.
@@ -655,9 +660,9 @@ def handle_write(
         timings: Seconds per step so far; gets ``write`` and ``total``.
         started: When the run started (``time.perf_counter``).
     """
-    repo_id, root = target
+    repo_id, root, created_parents = target
     written = time.perf_counter()
-    with staged_output(root, opts.force, _CREATED_PARENTS.pop(root, [])) as stage:
+    with staged_output(root, opts.force, created_parents) as stage:
         dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress, reencode=opts.reencode)
         timings["write"] = time.perf_counter() - written
         timings["total"] = time.perf_counter() - started
@@ -669,7 +674,7 @@ def handle_write(
     logger.debug("Wrote %d episodes of %s to %s", len(episodes), repo_id, root)
 
 
-def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: RetrieveOptions) -> str | None:
+def handle_push(target: OutputTarget, report: RetrievalReport, opts: RetrieveOptions) -> str | None:
     """Uploads the written dataset to the hub with its card (``--private``, ``--branch``).
 
     Returns:
@@ -677,7 +682,7 @@ def handle_push(target: tuple[str, Path], report: RetrievalReport, opts: Retriev
     """
     from lerobot.datasets import LeRobotDataset
 
-    repo_id, root = target
+    repo_id, root, _ = target
     try:
         dataset = LeRobotDataset(repo_id, root=root)
         dataset.push_to_hub(branch=opts.branch, private=opts.private, **push_to_hub_kwargs(report))
