@@ -189,6 +189,15 @@ class RetrieveOptions:
             parameter="backend",
         ),
     )
+    action_agreement: bool = _option(
+        False,
+        Flag(
+            "--action-agreement",
+            SEARCH,
+            "Multiply each retrieved frame's weight by how well its action agrees with a ridge fit of the "
+            "expert actions on the states (exp(-residual² / 2σ²), σ² the experts' own); not in the paper.",
+        ),
+    )
     context_before: int = _option(
         0,
         Flag(

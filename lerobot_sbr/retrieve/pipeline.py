@@ -39,6 +39,7 @@ from lerobot_sbr.datasets.retrieval_output import (
 )
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
+from lerobot_sbr.engine.action_agreement import action_agreement
 from lerobot_sbr.engine.delta_selection import (
     AutoDeltaConfig,
     DeltaChoice,
@@ -498,6 +499,7 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "gamma": opts.gamma,
         "search": opts.search,
         "search_backend": opts.search_backend,
+        "action_agreement": opts.action_agreement,
         "method": opts.method,
         "encoder": opts.encoder if opts.method == "sbr" else None,
         "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
@@ -539,6 +541,7 @@ def handle_output_episodes(
         The output episodes in order and the retrieved segments (one output episode each).
     """
     _check_retrieved(result, opts)
+    factor = _agreement_factors(pool, result, opts)
     experts, name = pool.experts, SOURCE_NAMES[pool.expert_source]
     episodes = []
     for ep in pool.expert_episodes:
@@ -561,8 +564,14 @@ def handle_output_episodes(
             padded_frames - sum(seg.length for seg in segments),
             len(segments),
         )
+    factor_by_frame: dict[int, np.ndarray] = {}
+    for ep in np.unique(episode):
+        frames = np.zeros(pool.main.episode_lengths[int(ep)], np.float32)
+        frames[frame[episode == ep]] = factor[episode == ep]
+        factor_by_frame[int(ep)] = frames
     for seg in segments:
         _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
+        weights = weights * factor_by_frame[seg.source_episode][seg.start : seg.end + 1]
         episodes.append(
             OutputEpisode(
                 pool.main,
@@ -576,6 +585,25 @@ def handle_output_episodes(
             )
         )
     return order_output_episodes(episodes), segments
+
+
+def _agreement_factors(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> np.ndarray:
+    """Per imperfect row, the factor its weight is multiplied by: the action agreement with the experts
+    (``--action-agreement``), else 1. ``result.weight`` gets it too (what ``inspect`` shows)."""
+    rows = pool.imperfect_rows
+    if not opts.action_agreement:
+        return np.ones(len(rows), np.float32)
+    states, actions = _standardized(pool)
+    e = pool.expert_rows
+    factor = action_agreement(states[e], actions[e], states[rows], actions[rows])
+    result.weight = (result.weight * factor).astype(np.float32)
+    kept = factor[result.retrieved]
+    logger.info(
+        "--action-agreement: retrieved frames keep %.0f%% of their weight on average (median factor %.2f)",
+        100 * float(kept.mean()) if len(kept) else 0.0,
+        float(np.median(kept)) if len(kept) else 0.0,
+    )
+    return factor
 
 
 def _add_output_to_report(
