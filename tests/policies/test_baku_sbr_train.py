@@ -8,14 +8,11 @@ Train on a dataset with two video cameras and proprio, checkpoint, resume, fine-
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from conftest import VENV_BIN
 from test_baku_sbr import (
     ACTION,
     FRONT,
@@ -26,6 +23,7 @@ from test_baku_sbr import (
     vector_feature,
     write_dataset,
 )
+from train_cli import good_action, lerobot_train, load_with_processors, model_dir, output
 
 from lerobot_sbr.policies.baku_sbr.configuration_baku_sbr import SBR_WEIGHT_KEY
 from lerobot_sbr.policies.baku_sbr.modeling_baku_sbr import BakuSbrPolicy
@@ -45,32 +43,6 @@ TINY_POLICY = [
     "--policy.head_hidden_dim=32",
     "--policy.spatial_softmax_keypoints=8",
 ]
-TRAIN_ARGS = ["--num_workers=0", "--env_eval_freq=0", "--log_freq=1"]
-
-
-def lerobot_train(args: list, cwd: Path, timeout: int = 300) -> subprocess.CompletedProcess:
-    """Runs ``lerobot-train`` with ``args`` (offline, one thread) and returns the finished process."""
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    cmd = [str(VENV_BIN / "lerobot-train"), *TRAIN_ARGS, *map(str, args)]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd)
-
-
-def output(proc: subprocess.CompletedProcess) -> str:
-    """The end of a run's stdout and stderr, for assertion messages."""
-    return proc.stdout[-3000:] + "\n" + proc.stderr[-6000:]
-
-
-def model_dir(run_dir: Path, step: int) -> Path:
-    return run_dir / "checkpoints" / f"{step:06d}" / "pretrained_model"
-
-
-def load_with_processors(path: Path):
-    """The policy and its pre/post-processors from a checkpoint folder, as lerobot-eval loads them."""
-    from lerobot.policies.factory import make_pre_post_processors
-
-    policy = BakuSbrPolicy.from_pretrained(path)
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(path))
-    return policy, pre, post
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -226,11 +198,6 @@ def test_gmm_head_history_and_language_with_sample_weighting_on_a_retrieval_outp
 # ------------------------------------------------------------------------------------------------------
 # SBR weights decide what is learned
 # ------------------------------------------------------------------------------------------------------
-
-
-def good_action(state: np.ndarray) -> np.ndarray:
-    """What the weighted (expert/retrieved) frames do; the weight-0 frames do the opposite."""
-    return np.stack([0.5 + state[:, 0], 0.5 - state[:, 1]], axis=1).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
