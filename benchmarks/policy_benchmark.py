@@ -12,8 +12,9 @@ Everything goes through the real command-line pipeline, in subprocesses:
 
 Retrieval precision / recall are computed from ``sbr_frames.npz`` against the generator's episode labels
 (``meta/metaworld_labels.json``): a frame of an imperfect episode is *useful* when it comes from a
-``noisy_*`` episode or from a ``recovery`` episode at or after its hand-over to the expert; frames of
-``random``, ``wrong_goal`` and ``failed_grasp`` episodes and the random prefix of ``recovery`` are not.
+``noisy_*`` episode or from a ``recovery`` or ``detour`` episode at or after its hand-over to the expert;
+frames of ``random``, ``wrong_goal`` and ``failed_grasp`` episodes and the prefixes of ``recovery`` (random)
+and ``detour`` (another goal) are not.
 
 Results (markdown table of mean ± standard error over seeds, raw JSON, a PNG plot, the command and the
 versions) go to ``--results-dir`` (default ``benchmarks/results``). A gap under two standard errors of the
@@ -123,7 +124,7 @@ def useful_frame_mask(labels: dict, episode_index: np.ndarray, frame_index: np.n
         kind = e["kind"]
         if kind.startswith("noisy_"):
             out[i] = True
-        elif kind == "recovery":
+        elif kind in ("recovery", "detour"):
             out[i] = fr >= int(e.get("handover_frame", 0))
     return out
 

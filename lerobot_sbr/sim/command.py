@@ -46,7 +46,8 @@ def add_make_dataset_parser(sub) -> argparse.ArgumentParser:
         "--mix",
         nargs="+",
         help="Imperfect kinds, cycled in order (repeat one to weight it); default all of noisy_0.3 noisy_0.6 "
-        "noisy_1.0 wrong_goal failed_grasp random recovery (noisy_<σ> takes any σ > 0).",
+        "noisy_1.0 wrong_goal failed_grasp random recovery (noisy_<σ> takes any σ > 0); detour (the expert "
+        "to another goal, then to the true one) only when named.",
     )
     mw.add_argument("--episode-length", type=int, help="Most frames per episode at 80 fps (default 200).")
     return p

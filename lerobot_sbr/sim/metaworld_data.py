@@ -22,6 +22,9 @@ Episode kinds (the imperfect ones cycle through ``mix``):
   open (an early release: the object drops and cannot be picked up again).
 - ``random``: smooth random arm motion (a random direction kept for ~10 frames) and random gripper commands.
 - ``recovery``: random motion for a random number of frames, then the expert takes over.
+- ``detour`` (only when ``mix`` names it): the expert steered to another seed's goal for a random number of
+  frames (the ``recovery_handover`` range), then the expert on the true goal: good behaviour in the wrong
+  place before the right one, the analogue of the paper's random-goal data.
 
 Every episode starts from an initial state drawn the same way (a seed per episode from one generator), so
 expert and imperfect episodes share the initial-state distribution. An episode ends ``post_success_frames``
@@ -70,7 +73,8 @@ IMPERFECT_KINDS = (
     "random",
     "recovery",
 )
-KINDS = ("expert", *IMPERFECT_KINDS)
+OPT_IN_KINDS = ("detour",)  # not in the default mix, so the default datasets stay what they were
+KINDS = ("expert", *IMPERFECT_KINDS, *OPT_IN_KINDS)
 BENCHMARK_TASKS = ("pick-place-v3", "push-v3", "assembly-v3")
 MIN_VIDEO_SIZE = 32  # SVT-AV1 (LeRobot's default codec) crashes on 24x24 frames; 32x32 works
 GRASP_EFFORT = 0.5  # the experts command 0.6 (push, assembly) or 1.0 (pick-place) while grasping
@@ -272,8 +276,8 @@ class KindPlan:
     Attributes:
         kind: Episode kind.
         sigma: Action-noise σ of a ``noisy_<σ>`` kind.
-        steered_goal: Goal the expert is steered to (``wrong_goal``).
-        handover: Frame at which the expert takes over from random motion (``recovery``).
+        steered_goal: Goal the expert is steered to (``wrong_goal``; ``detour`` before the hand-over).
+        handover: Frame at which the expert (on the true goal) takes over (``recovery``, ``detour``).
         release_delay: Grasping frames before the gripper opens for good (``failed_grasp``).
         params: What the labels record of the above (``sigma``, ``steered_goal``, ``handover_frame``; the
             rollout adds ``release_frame``).
@@ -293,10 +297,10 @@ def plan_kind(
     """Draws the parameters of ``kind`` from ``rng``: the steered goal, the hand-over or the release delay."""
     check_kind(kind)
     plan = KindPlan(kind, sigma=noise_sigma(kind))
-    if kind == "wrong_goal":
+    if kind in ("wrong_goal", "detour"):
         plan.steered_goal = _other_goal(sim, init_seed, rng, config.min_goal_shift)
         plan.params["steered_goal"] = [round(float(v), 6) for v in plan.steered_goal]
-    if kind == "recovery":
+    if kind in ("recovery", "detour"):
         plan.handover = int(rng.integers(config.recovery_handover[0], config.recovery_handover[1] + 1))
         plan.params["handover_frame"] = plan.handover
     if kind == "failed_grasp":
@@ -346,7 +350,7 @@ class KindController:
         """The expert's action, steered to the planned goal, with noise, or with an early release."""
         plan = self.plan
         expert_obs = obs
-        if plan.steered_goal is not None:
+        if plan.steered_goal is not None and (plan.kind != "detour" or t < plan.handover):
             expert_obs = obs.copy()
             expert_obs[-3:] = plan.steered_goal
         action = self.sim.expert_action(expert_obs)

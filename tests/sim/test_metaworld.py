@@ -24,11 +24,14 @@ from conftest import VENV_BIN, tree_hashes  # noqa: E402
 from lerobot_sbr.errors import SBRError  # noqa: E402
 from lerobot_sbr.sim.command import make_metaworld  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import (  # noqa: E402
+    KINDS,
     LABELS_FILE,
+    KindController,
     MetaWorldDataConfig,
     ensure_metaworld_dataset,
     generate_episode,
     parse_mix,
+    plan_kind,
     read_labels,
     write_metaworld_dataset,
 )
@@ -340,3 +343,20 @@ def test_make_dataset_entry_point_and_errors(tmp_path, capsys):
     for bad_mix, message in [([""], "empty"), (["expert"], "imperfect kinds"), (["noisy_-1"], "positive")]:
         with pytest.raises(SBRError, match=message):
             parse_mix(bad_mix)
+
+
+def test_detour_steers_to_another_goal_then_to_the_true_one():
+    """``detour``: the expert on another seed's goal before the hand-over, on the true goal from it on."""
+    sim = MetaWorldTask(TASK)
+    plan = plan_kind(sim, "detour", 11, np.random.default_rng(0), PLAIN)
+    low, high = PLAIN.recovery_handover
+    assert low <= plan.handover <= high and plan.params["handover_frame"] == plan.handover
+    obs = sim.reset(11)
+    assert np.linalg.norm(plan.steered_goal - obs[-3:]) >= PLAIN.min_goal_shift - 1e-9
+    controller = KindController(sim, plan, np.random.default_rng(1))
+    steered = obs.copy()
+    steered[-3:] = plan.steered_goal
+    for t, seen in ((plan.handover - 1, steered), (plan.handover, obs)):
+        expected = np.clip(sim.expert_action(seen), -1, 1)
+        np.testing.assert_allclose(controller.action(t, obs), expected, atol=1e-6)
+    assert "detour" not in PLAIN.mix and "detour" in KINDS  # opt-in: the default mix is unchanged
