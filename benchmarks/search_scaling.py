@@ -467,14 +467,7 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
     )
     emit("one_pass", asdict(one_pass))
     for k in spec.ks:
-        config = search_config(spec, k)
-        m, result = measure(
-            lambda config=config: backward_search(
-                data.expert, data.imperfect, data.imperfect_episode_index, config
-            ),
-            spec.device,
-            spec.min_time,
-        )
+        m, result = timed_search(data, search_config(spec, k), spec)
         m.extra = {
             "retrieved": result.num_retrieved,
             "expert_like": int(result.expert_like.sum()),
@@ -484,6 +477,17 @@ def run_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], None]) ->
         }
         del result
         emit(f"k={k}", asdict(m))
+
+
+def timed_search(data, config, spec: WorkerSpec):
+    """:func:`measure` of one :func:`backward_search` over ``data`` with ``config``: (measurement, result)."""
+    from lerobot_sbr.engine.search import backward_search
+
+    return measure(
+        lambda: backward_search(data.expert, data.imperfect, data.imperfect_episode_index, config),
+        spec.device,
+        spec.min_time,
+    )
 
 
 def search_config(spec: WorkerSpec, k: int, backend: str = "exact"):
@@ -542,14 +546,7 @@ def run_backend_worker(spec: WorkerSpec, emit: Callable[[str, dict[str, Any]], N
                 payload["extra"]["cached"] = str(cache)
                 emit(f"k={k}/{backend}", payload)
                 continue
-            run = config(backend, k)
-            m, result = measure(
-                lambda run=run: backward_search(
-                    data.expert, data.imperfect, data.imperfect_episode_index, run
-                ),
-                spec.device,
-                spec.min_time,
-            )
+            m, result = timed_search(data, config(backend, k), spec)
             retrieved = result.retrieved
             m.extra = {
                 "retrieved": result.num_retrieved,
