@@ -143,6 +143,14 @@ class Pool:
             (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
         )
 
+    @cached_property
+    def standardized(self) -> tuple[np.ndarray, np.ndarray]:
+        """The states (per block) and actions of every row, standardised (the world model, ``--delta auto``
+        and ``--action-agreement`` read the same arrays)."""
+        names = [name for name, _ in self.main.blocks]
+        states = BlockStandardizer.fit(self.states, self.main.block_dims, names).transform(self.states)
+        return states, standardize_actions(self.actions)
+
     @property
     def training_episodes(self) -> np.ndarray:
         """Episode of each row, numbered apart per source, for the world model's windows."""
@@ -289,10 +297,9 @@ def read_sources(opts: RetrieveOptions) -> list[SourceData]:
     return [main, read_source(experts)]
 
 
-def handle_load(opts: RetrieveOptions, sources: list[SourceData] | None = None) -> Pool:
-    """Reads the source dataset (and the expert dataset) unless given them, picks the expert and the
-    imperfect episodes and computes the camera features; returns them as one pool of rows."""
-    sources = sources or read_sources(opts)
+def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
+    """Picks the expert and the imperfect episodes of the datasets :func:`read_sources` read and computes
+    the camera features; returns them as one pool of rows."""
     main = sources[MAIN_SOURCE]
     if opts.expert_repo_id:
         expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
@@ -370,7 +377,7 @@ def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, Trainin
     Returns:
         The embedding of every row, (N, D), and the world model's training log (None without training).
     """
-    states, actions = _standardized(pool)
+    states, actions = pool.standardized
     if opts.method == "ilid":
         if pool.images is not None:
             raise SBRError(
@@ -395,13 +402,6 @@ def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, Trainin
     return latents, training
 
 
-def _standardized(pool: Pool) -> tuple[np.ndarray, np.ndarray]:
-    """The states (per block) and actions of every row, standardised."""
-    names = [name for name, _ in pool.main.blocks]
-    states = BlockStandardizer.fit(pool.states, pool.main.block_dims, names).transform(pool.states)
-    return states, standardize_actions(pool.actions)
-
-
 def handle_delta_choice(
     pool: Pool, latents: np.ndarray, opts: RetrieveOptions
 ) -> tuple[RetrieveOptions, DeltaChoice | None]:
@@ -414,7 +414,7 @@ def handle_delta_choice(
     if config.criterion == "expert_spread":
         choice = choose_by_expert_spread(latents[e], pool.episode_index[e], latents[o], config)
     else:
-        states, actions = _standardized(pool)
+        states, actions = pool.standardized
         choice = choose_by_holdout(
             (latents[e], latents[o]),
             (states[e], states[o]),
@@ -593,7 +593,7 @@ def _agreement_factors(pool: Pool, result: SearchResult, opts: RetrieveOptions) 
     rows = pool.imperfect_rows
     if not opts.action_agreement:
         return np.ones(len(rows), np.float32)
-    states, actions = _standardized(pool)
+    states, actions = pool.standardized
     e = pool.expert_rows
     factor = action_agreement(states[e], actions[e], states[rows], actions[rows])
     result.weight = (result.weight * factor).astype(np.float32)
