@@ -9,6 +9,7 @@ WEIGHT_KEY = "sbr.weight"
 STEP_KEY = "sbr.step"
 SOURCE_EPISODE_KEY = "sbr.source_episode"
 SOURCE_FRAME_KEY = "sbr.source_frame"
+SOURCE_DATASET_KEY = "sbr.source_dataset"  # index into the report's ``sources``
 
 # Values of a frame's step: k >= 0 is retrieved at search step k.
 NOT_RETRIEVED = -1  # in the search's per-imperfect-frame result

@@ -13,7 +13,7 @@ import hashlib
 import logging
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from lerobot_sbr.datasets.camera_frames import FrameChunk, camera_keys, source_chunks
 from lerobot_sbr.datasets.feature_cache import FeatureCache, default_cache_dir
 from lerobot_sbr.datasets.frame_loader import decoded_chunks, default_decode_workers
-from lerobot_sbr.datasets.reading import SourceData
+from lerobot_sbr.datasets.reading import IMAGE_PREFIX, SourceData
 from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.frozen_encoders import (
@@ -131,6 +131,7 @@ def camera_features(source: SourceData, options: ImageFeatureOptions) -> CameraF
             _check_block(block, len(source.episode_index), key, job.kind)
             job.cache.save(job.fields(key), block)
             blocks[key] = block
+    blocks = {job.main_key(key): block for key, block in blocks.items()}
     return CameraFeatures(job.kind, blocks, {k: v for k, v in job.stats.items() if v})
 
 
@@ -203,6 +204,12 @@ class _Job:
 
     @classmethod
     def make(cls, source: SourceData, options: ImageFeatureOptions) -> _Job:
+        if options.cameras and source.key_map:  # --cameras names the main dataset's keys
+            own = [
+                source.source_key(c if c.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + c)
+                for c in options.cameras
+            ]
+            options = replace(options, cameras=own)
         kind, keys = resolve_kind(options, source.dataset)
         weights = None if kind in ("none", "scratch") else _weights_path(kind, options)
         weights_id = f"scratch-{options.scratch_size}" if kind == "scratch" else None
@@ -210,6 +217,10 @@ class _Job:
         cache = FeatureCache(options.cache_dir or default_cache_dir())
         device = resolve_device(options.device)
         return cls(source, options, kind, keys, device, weights, weights_id, cache)
+
+    def main_key(self, key: str) -> str:
+        """The main dataset's name for this dataset's camera ``key`` (``--camera-map``)."""
+        return next((main for main, own in self.source.key_map.items() if own == key), key)
 
     def fields(self, key: str, shard: tuple[int, int] | None = None) -> dict:
         fields = _cache_fields(self.source, key, self.kind, self.weights_id, self.options)

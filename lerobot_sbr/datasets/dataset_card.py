@@ -20,6 +20,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from lerobot_sbr.constants import LATENT_MAP_FIGURE, REPORT_NAME, SIMILARITY_FIGURE
+from lerobot_sbr.datasets.retrieval_output import PRIOR_ROLE, source_entries
 
 logger = logging.getLogger(__name__)
 
@@ -86,8 +87,7 @@ def output_license(report: Mapping) -> tuple[str, str]:
     Returns ``unknown`` when no source card states one, ``other`` when the source and a separate expert
     dataset state different ones.
     """
-    entries = [report["source"]] + ([report["expert_source"]] if report.get("expert_source") else [])
-    found = {e.get("repo_id"): card_license(e.get("root")) for e in entries}
+    found = {e.get("repo_id"): card_license(e.get("root")) for e in source_entries(report)}
     stated = {lic for lic in found.values() if lic}
     if not stated:
         return UNKNOWN_LICENSE, (
@@ -99,6 +99,19 @@ def output_license(report: Mapping) -> tuple[str, str]:
         return "other", f"The source datasets have different licences ({listed}); this output is under both."
     license_id = stated.pop()
     return license_id, f"Licence `{license_id}`, that of the source dataset's card."
+
+
+def _priors_line(report: Mapping) -> str:
+    """The card's line on the datasets retrieved from beside the source (none: empty)."""
+    priors = [e for e in source_entries(report) if e["role"] == PRIOR_ROLE]
+    if not priors:
+        return ""
+    counts = report.get("retrieved_by_source") or {}
+    listed = ", ".join(
+        f"`{e['repo_id']}` ({e['name']}: {counts.get(e['name'], {}).get('retrieved', 0)} frames)"
+        for e in priors
+    )
+    return f"- Also retrieved from: {listed}.\n"
 
 
 def citation_bibtex() -> str:
@@ -133,7 +146,9 @@ def card_description(report: Mapping, with_figures: bool = True) -> str:
         f"{s['retrieved_per_step']}.\n"
         f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
         "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
-        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`.\n"
+        "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`, "
+        "`sbr.source_dataset` (index into the report's `sources`).\n"
+        f"{_priors_line(report)}"
         f"- Full parameters, counts and segments: `{REPORT_NAME}`.\n"
         f"- {output_license(report)[1]}\n\n"
         f"Train on it with `lerobot-train --dataset.repo_id={out_repo} --policy.type=baku_sbr` "
@@ -177,10 +192,7 @@ def sbr_dataset_card(report: Mapping, dataset_info, repo_id: str):
     kwargs = push_to_hub_kwargs(report)
     card = create_lerobot_dataset_card(dataset_info=dataset_info, repo_id=repo_id, **kwargs)
     data = card.data
-    sources = [report["source"]["repo_id"]]
-    if report.get("expert_source"):
-        sources.append(report["expert_source"]["repo_id"])
-    data.source_datasets = sources
+    data.source_datasets = [e["repo_id"] for e in source_entries(report)]
     data.pretty_name = f"SBR retrieval from {report['source']['repo_id']}"
     data.size_categories = [size_category(int(report.get("output", {}).get("num_frames", 0)))]
     return DatasetCard(f"---\n{data.to_yaml()}\n---\n{card.text}")

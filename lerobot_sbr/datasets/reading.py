@@ -35,6 +35,7 @@ class SourceData:
         episode_lengths: Frames per episode.
         episode_tasks: Task strings of each episode.
         row_of_episode_start: Dataset row of the first frame of each episode.
+        key_map: The main dataset's key -> this dataset's, for cameras named differently (``--camera-map``).
     """
 
     dataset: object
@@ -46,6 +47,11 @@ class SourceData:
     episode_lengths: dict[int, int]
     episode_tasks: dict[int, list[str]]
     row_of_episode_start: dict[int, int] = field(default_factory=dict)
+    key_map: dict[str, str] = field(default_factory=dict)
+
+    def source_key(self, key: str) -> str:
+        """This dataset's name for the main dataset's feature ``key``."""
+        return self.key_map.get(key, key)
 
     @property
     def states(self) -> np.ndarray:
@@ -544,43 +550,3 @@ def _is_boolean_feature(source: SourceData, key: str) -> bool:
 
 def _boolean_features(source: SourceData) -> list[str]:
     return sorted(k for k in source.dataset.meta.features if _is_boolean_feature(source, k))
-
-
-def _user_features(features: dict) -> dict:
-    """The features of a dataset other than the columns every LeRobotDataset has."""
-    return {k: v for k, v in features.items() if k not in DEFAULT_KEYS}
-
-
-def _differing_fields(a: dict, b: dict) -> str:
-    """The fields in which two entries of one feature differ, comma-separated (e.g. ``shape, names``)."""
-    fields = [f for f in sorted(set(a) | set(b)) if a.get(f) != b.get(f)]
-    return ", ".join(fields)
-
-
-def check_same_features(main, expert) -> None:
-    """Raises :class:`SBRError` when an expert dataset's features or fps differ from the main dataset's.
-
-    The features must be equal as LeRobot's ``features_equal_for_merge`` sees them (dtype, shape, names
-    and video info, video-encoder settings aside), the columns every dataset has left out.
-    """
-    from lerobot.datasets.feature_utils import features_equal_for_merge
-
-    a, b = _user_features(main.meta.features), _user_features(expert.meta.features)
-    if not features_equal_for_merge(a, b):
-        only_main = sorted(set(a) - set(b))
-        only_expert = sorted(set(b) - set(a))
-        differ = [
-            f"{k} ({_differing_fields(a[k], b[k])})"
-            for k in sorted(set(a) & set(b))
-            if not features_equal_for_merge({k: a[k]}, {k: b[k]})
-        ]
-        raise SBRError(
-            "The expert dataset's features differ from the main dataset's: "
-            f"only in main {only_main}, only in expert {only_expert}, different {differ}. "
-            "Both datasets must be recorded with the same robot and cameras."
-        )
-    if main.meta.fps != expert.meta.fps:
-        raise SBRError(
-            f"The expert dataset runs at {expert.meta.fps} fps and the main one at {main.meta.fps} fps; "
-            "resample one of them so both have the same fps."
-        )

@@ -30,6 +30,9 @@ from lerobot_sbr.errors import SBRError
 
 MAIN_SOURCE = 0  # rows of the source dataset (``source`` column of the arrays)
 EXPERT_SOURCE = 1  # rows of a separate expert dataset (--expert-repo-id)
+# Priors (--prior-repo-id) follow, after the expert dataset when there is one: the report's ``sources``
+# lists every dataset with its index, name and role.
+MAIN_ROLE, EXPERT_ROLE, PRIOR_ROLE = "main", "expert", "prior"
 
 _UNSET: Any = object()  # a report key a run did not write (a dry run writes no segments or output)
 
@@ -61,9 +64,12 @@ class RetrievalReport(_FieldMapping):
         created: Local time of the run (ISO 8601).
         source: ``repo_id``, ``root``, ``revision``, ``num_episodes``, ``num_frames`` of the source dataset.
         expert_source: ``repo_id`` and ``root`` of a separate expert dataset, or None.
+        sources: Every dataset read, by the index the arrays' ``source`` and the output's
+            ``sbr.source_dataset`` hold: ``index``, ``name``, ``role``, ``repo_id``, ``root``,
+            ``num_episodes``, ``num_frames`` (main first, then the expert dataset, then the priors).
         expert_selection: The expert rule the run used (``expert_episodes``, ``expert_task``, ...).
         expert_episodes: Expert episode indices (in the expert dataset when there is one).
-        imperfect_episodes: Imperfect episode indices of the source dataset.
+        imperfect_episodes: Imperfect episode indices of the source dataset (priors: all their episodes).
         num_expert_frames: Frames in the expert episodes.
         num_imperfect_frames: Frames in the imperfect episodes.
         state_blocks: Width of each state block, by name.
@@ -76,7 +82,10 @@ class RetrievalReport(_FieldMapping):
         versions: Package versions.
         segments: The retrieved segments with their output episode (not in a dry run).
         expert_output_episodes: Where each expert episode went in the output (not in a dry run).
-        per_source_episode: Frames, retrieved, expert-like and segments per imperfect episode.
+        per_source_episode: Frames, retrieved, expert-like and segments per imperfect episode (keyed by
+            episode for the main dataset, ``<name>:<episode>`` for a prior).
+        retrieved_by_source: Per source with imperfect frames (by name): imperfect frames, retrieved frames
+            and segments.
         output: ``repo_id``, ``root``, ``num_episodes``, ``num_frames`` of the output.
         timings_s: Seconds per phase.
     """
@@ -85,6 +94,7 @@ class RetrievalReport(_FieldMapping):
     created: str = _UNSET
     source: dict = _UNSET
     expert_source: dict | None = _UNSET
+    sources: list[dict] = _UNSET
     expert_selection: dict = _UNSET
     expert_episodes: list[int] = _UNSET
     imperfect_episodes: list[int] = _UNSET
@@ -100,6 +110,7 @@ class RetrievalReport(_FieldMapping):
     segments: list[dict] = _UNSET
     expert_output_episodes: list[dict] = _UNSET
     per_source_episode: dict = _UNSET
+    retrieved_by_source: dict = _UNSET
     output: dict = _UNSET
     timings_s: dict = _UNSET
     extra: dict = field(default_factory=dict)  # keys of another version, kept on a round trip
@@ -166,17 +177,48 @@ def method_of(report: Mapping) -> str:
     return str(report.get("parameters", {}).get("method") or "sbr")
 
 
-def segments_of(report: Mapping, episode: int) -> list[dict]:
-    """The report's segments of one source episode, by start frame."""
+def prior_name(number: int) -> str:
+    """The name of the ``number``-th prior dataset (from 1): ``p1``, ``p2``, ..."""
+    return f"p{number}"
+
+
+def source_entries(report: Mapping) -> list[dict]:
+    """The datasets a retrieval read, by source index: the report's ``sources``, or (reports written before
+    there were priors) the main dataset and any separate expert dataset.
+
+    Each entry has ``index``, ``name`` (``main``, ``expert``, ``p1``...), ``role`` (``main``, ``expert``,
+    ``prior``) and the dataset's ``repo_id`` and ``root`` (``revision`` for the main one).
+    """
+    if report.get("sources"):
+        return [dict(e) for e in report["sources"]]
+    entries = [{"index": MAIN_SOURCE, "name": MAIN_ROLE, "role": MAIN_ROLE, **dict(report.get("source", {}))}]
+    if report.get("expert_source"):
+        entries.append(
+            {"index": EXPERT_SOURCE, "name": EXPERT_ROLE, "role": EXPERT_ROLE, **report["expert_source"]}
+        )
+    return entries
+
+
+def segment_source(segment: Mapping) -> int:
+    """The source index of a report segment (segments of reports before priors: the main dataset)."""
+    return int(segment.get("source", MAIN_SOURCE))
+
+
+def segments_of(report: Mapping, episode: int, source: int = MAIN_SOURCE) -> list[dict]:
+    """The report's segments of one episode of one source dataset, by start frame."""
     return sorted(
-        (s for s in report.get("segments", []) if int(s["source_episode"]) == episode),
+        (
+            s
+            for s in report.get("segments", [])
+            if int(s["source_episode"]) == episode and segment_source(s) == source
+        ),
         key=lambda s: int(s["start"]),
     )
 
 
 def expert_output_episode(report: Mapping, source: int, episode: int) -> int | None:
     """The output episode holding an expert episode, when the report says."""
-    name = "main" if source == MAIN_SOURCE else "expert"
+    name = next((e["name"] for e in source_entries(report) if int(e["index"]) == source), None)
     for e in report.get("expert_output_episodes", []):
         if e.get("source") == name and int(e["source_episode"]) == episode:
             return int(e["output_episode"])
@@ -186,11 +228,12 @@ def expert_output_episode(report: Mapping, source: int, episode: int) -> int | N
 @dataclass(eq=False)
 class RetrievalArrays(_FieldMapping):
     """``sbr_frames.npz``: every frame's latent and labels. Rows are the source dataset's frames, then (with
-    a separate expert dataset) the expert dataset's; the per-imperfect-frame arrays follow ``imperfect_rows``.
+    a separate expert dataset) the expert dataset's, then each prior's; the per-imperfect-frame arrays
+    follow ``imperfect_rows``.
 
     Attributes:
         latents: Embedding of every row, (N, D) float32.
-        source: ``MAIN_SOURCE`` or ``EXPERT_SOURCE`` per row, (N,).
+        source: Source index per row (``MAIN_SOURCE``, ``EXPERT_SOURCE``, then priors), (N,).
         episode_index: Episode of each row in its dataset, (N,).
         frame_index: Frame of each row in its episode, (N,).
         is_expert: Expert rows, (N,).

@@ -18,7 +18,13 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from lerobot_sbr.constants import SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY, STEP_KEY, WEIGHT_KEY
+from lerobot_sbr.constants import (
+    SOURCE_DATASET_KEY,
+    SOURCE_EPISODE_KEY,
+    SOURCE_FRAME_KEY,
+    STEP_KEY,
+    WEIGHT_KEY,
+)
 from lerobot_sbr.datasets.camera_frames import decode_episode_frames
 from lerobot_sbr.datasets.data_rows import EpisodeRowsWriter
 from lerobot_sbr.datasets.reading import DEFAULT_KEYS, SourceData
@@ -36,6 +42,7 @@ SBR_FEATURES = {
     STEP_KEY: {"dtype": "int64", "shape": (1,), "names": None},
     SOURCE_EPISODE_KEY: {"dtype": "int64", "shape": (1,), "names": None},
     SOURCE_FRAME_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+    SOURCE_DATASET_KEY: {"dtype": "int64", "shape": (1,), "names": None},
 }
 
 
@@ -45,13 +52,14 @@ class OutputEpisode:
 
     Attributes:
         source: The dataset the frames come from.
-        source_name: ``"main"`` or ``"expert"`` (a separate expert dataset).
+        source_name: ``"main"``, ``"expert"`` (a separate expert dataset) or a prior's name (``"p1"``...).
         source_episode: Episode index in ``source``.
         start: First source frame (inclusive).
         end: Last source frame (inclusive).
         steps: Retrieval step per frame (-1 expert, -2 context, k >= 0 retrieved at step k).
         weights: SBR weight per frame.
         kind: ``"expert"`` or ``"retrieved"``.
+        source_index: The index of ``source`` in the report's ``sources`` (``sbr.source_dataset``).
     """
 
     source: SourceData
@@ -62,6 +70,7 @@ class OutputEpisode:
     steps: np.ndarray
     weights: np.ndarray
     kind: str
+    source_index: int = 0
 
     @property
     def length(self) -> int:
@@ -108,6 +117,7 @@ def _sbr_columns(episode: OutputEpisode) -> dict[str, np.ndarray]:
         STEP_KEY: np.asarray(episode.steps, dtype=np.int64).reshape(n),
         SOURCE_EPISODE_KEY: np.full(n, episode.source_episode, dtype=np.int64),
         SOURCE_FRAME_KEY: np.arange(episode.start, episode.end + 1, dtype=np.int64),
+        SOURCE_DATASET_KEY: np.full(n, episode.source_index, dtype=np.int64),
     }
 
 
@@ -162,7 +172,10 @@ def write_episode(
         chunk = slice(lo, min(rows.stop, lo + chunk_frames))
         n = chunk.stop - chunk.start
         columns = hf.with_format("numpy", columns=plain_keys + ["task_index"])[chunk]
-        videos = {key: _decode_chunk(source, key, episode.source_episode, chunk) for key in video_keys}
+        videos = {
+            key: _decode_chunk(source, source.source_key(key), episode.source_episode, chunk)
+            for key in video_keys
+        }
         task_index = np.asarray(columns["task_index"]).reshape(-1)
         for j in range(n):
             i = chunk.start - rows.start + j
@@ -218,7 +231,7 @@ def _video_info_mismatch(episodes: list[OutputEpisode], video_keys: list[str]) -
     for key in video_keys:
         infos = []
         for src in sources.values():
-            info = src.dataset.meta.features[key].get("info") or {}
+            info = src.dataset.meta.features[src.source_key(key)].get("info") or {}
             infos.append({k: info.get(k) for k in _VIDEO_INFO_KEYS})
         if any(info != infos[0] for info in infos[1:]):
             return f"the sources encode {key} differently ({infos})"
@@ -287,10 +300,13 @@ def _write_range_episode(meta, episode: OutputEpisode, writers: _RangeWriters) -
     plain = {k: ft for k, ft in features.items() if ft["dtype"] != "video"}
     stats = compute_episode_stats({k: columns[k] for k in plain}, plain)
     ep_metadata = writers.rows.write(columns)
-    source = writers.sources[id(episode.source)]
+    videos = writers.sources[id(episode.source)]
     for key in meta.video_keys:
-        ep_metadata.update(writers.videos.place(key, source.range(key, episode.source_episode, first_ts, n)))
-        stats[key] = source.stats(key, episode.source_episode, n)
+        own_key = episode.source.source_key(key)
+        ep_metadata.update(
+            writers.videos.place(key, videos.range(own_key, episode.source_episode, first_ts, n))
+        )
+        stats[key] = videos.stats(own_key, episode.source_episode, n)
     meta.save_episode(index, n, episode_tasks, stats, ep_metadata)
 
 
@@ -308,7 +324,8 @@ def _write_ranges(
     )
     for ep in episodes:
         if id(ep.source) not in writers.sources:
-            writers.sources[id(ep.source)] = SourceVideos(ep.source.dataset, meta.video_keys)
+            own_keys = [ep.source.source_key(k) for k in meta.video_keys]
+            writers.sources[id(ep.source)] = SourceVideos(ep.source.dataset, own_keys)
     try:
         with _frames_bar(episodes, progress) as bar:
             for ep in episodes:

@@ -22,6 +22,7 @@ class Segment:
         end: Last frame written, context included.
         num_retrieved: Retrieved frames inside the segment (the rest have weight 0).
         steps: Sorted distinct retrieval steps inside the segment.
+        source: The dataset of ``source_episode`` (index into the report's ``sources``; 0 the main one).
     """
 
     source_episode: int
@@ -31,6 +32,7 @@ class Segment:
     end: int
     num_retrieved: int
     steps: tuple[int, ...]
+    source: int = 0
 
     @property
     def length(self) -> int:

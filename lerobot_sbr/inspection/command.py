@@ -57,6 +57,12 @@ def add_inspect_parser(sub) -> argparse.ArgumentParser:
         f"{TSNE_MAX_POINTS} sampled frames, the others placed by their nearest sampled neighbours).",
     )
     p.add_argument("--source-root", help="The source dataset's folder, if it moved since the retrieval.")
+    p.add_argument(
+        "--prior-root",
+        nargs="+",
+        metavar="NAME=FOLDER",
+        help="Where priors (p1, p2... as the report names them) are now, if they moved.",
+    )
     p.add_argument("--expert-root", help="The separate expert dataset's folder, if it moved.")
     p.add_argument("--jpeg-quality", type=int, default=85, help="JPEG quality of the camera frames (1-100).")
     return p
@@ -98,6 +104,7 @@ def inspect_command(args: argparse.Namespace) -> int:
             latent_map=args.latent_map,
             source_root=args.source_root,
             expert_root=args.expert_root,
+            prior_roots=args.prior_root,
             jpeg_quality=args.jpeg_quality,
         )
     )

@@ -19,17 +19,22 @@ from lerobot_sbr.constants import (
     CONTEXT_STEP,
     EXPERT_STEP,
     REPORT_NAME,
+    SOURCE_DATASET_KEY,
     SOURCE_EPISODE_KEY,
     SOURCE_FRAME_KEY,
     STEP_KEY,
     WEIGHT_KEY,
 )
 from lerobot_sbr.datasets.retrieval_output import (
+    EXPERT_ROLE,
     EXPERT_SOURCE,
+    MAIN_ROLE,
     MAIN_SOURCE,
+    PRIOR_ROLE,
     RetrievalArrays,
     RetrievalReport,
     method_of,
+    source_entries,
 )
 from lerobot_sbr.episode_ranges import expand_ranges, parse_ranges
 from lerobot_sbr.errors import SBRError
@@ -102,7 +107,8 @@ class FrameTable:
     """Per-frame labels of every row of ``sbr_frames.npz`` (source frames, then any expert-dataset frames).
 
     Attributes:
-        source: 0 for the source dataset, 1 for a separate expert dataset; shape (N,).
+        source: Source index of the report's ``sources`` (0 the source dataset, then a separate expert
+            dataset, then the priors); shape (N,).
         episode: Episode index in that dataset; shape (N,).
         frame: Frame index within the episode; shape (N,).
         is_expert: Expert frame; shape (N,).
@@ -233,7 +239,8 @@ def latent_name(report: Mapping) -> str:
     )
 
 
-SBR_COLUMNS = (WEIGHT_KEY, STEP_KEY, SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY)
+SBR_COLUMNS = (WEIGHT_KEY, STEP_KEY, SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY)  # every output has these
+ALL_SBR_COLUMNS = (*SBR_COLUMNS, SOURCE_DATASET_KEY)  # outputs since --prior-repo-id also this one
 
 
 @dataclass
@@ -323,9 +330,12 @@ def load_retrieval_output(root: str | Path) -> RetrievalOutput:
 
 
 def load_source_datasets(
-    output: RetrievalOutput, source_root: str | None = None, expert_root: str | None = None
+    output: RetrievalOutput,
+    source_root: str | None = None,
+    expert_root: str | None = None,
+    prior_roots: dict[str, str] | None = None,
 ) -> dict[int, object]:
-    """Opens the datasets the retrieval read (the source, and a separate expert dataset if any).
+    """Opens the datasets the retrieval read (the source, a separate expert dataset, the priors).
 
     Each is checked against the stored arrays (same episodes and frames), so frames, states and actions
     line up with the labels.
@@ -334,55 +344,101 @@ def load_source_datasets(
         output: The retrieval output.
         source_root: Where the source dataset is now, if it moved (default: the report's path).
         expert_root: Where a separate expert dataset is now, if it moved.
+        prior_roots: Where priors are now, by name (``p1``...), for those that moved.
 
     Returns:
-        ``SourceData`` (see ``lerobot_sbr.datasets.reading``) by source id (0 main, 1 expert dataset).
+        ``SourceData`` (see ``lerobot_sbr.datasets.reading``) by source index (the report's ``sources``).
     """
+    moved = {MAIN_ROLE: source_root, EXPERT_ROLE: expert_root, **(prior_roots or {})}
+    unknown = sorted(set(prior_roots or {}) - {e["name"] for e in source_entries(output.report)})
+    if unknown:
+        names = [e["name"] for e in source_entries(output.report) if e["role"] == PRIOR_ROLE]
+        raise SBRError(
+            f"--prior-root names {unknown}, which this retrieval does not have; its priors: {names}."
+        )
+    return {
+        int(entry["index"]): _open_source(output, entry, moved.get(entry["name"]))
+        for entry in source_entries(output.report)
+    }
+
+
+def _open_source(output: RetrievalOutput, entry: dict, override: str | None):
+    """One dataset of the retrieval, opened and checked against the arrays' rows of its index."""
     from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 
-    entries = [(MAIN_SOURCE, output.report["source"], source_root, "--source-root")]
-    if output.report.get("expert_source"):
-        entries.append((EXPERT_SOURCE, output.report["expert_source"], expert_root, "--expert-root"))
-    sources: dict[int, object] = {}
-    for source_id, entry, override, flag in entries:
-        repo_id = entry.get("repo_id")
-        root = Path(override) if override else Path(entry["root"]) if entry.get("root") else None
-        what = "source dataset" if source_id == MAIN_SOURCE else "expert dataset"
-        if root is None or not root.exists():
-            raise SBRError(
-                f"The {what} of this retrieval ({repo_id}, at {root}) is missing: {root} does not exist. "
-                f"inspect reads camera frames, states and actions from it. Restore it there, or pass its "
-                f"new location with {flag} FOLDER."
-            )
-        try:
-            dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"), flag=flag)
-        except SBRError as e:
-            raise SBRError(f"The {what} of this retrieval cannot be opened: {e}") from e
-        data = read_source(dataset)
-        rows = np.asarray(output.arrays["source"]) == source_id
-        episode = np.asarray(output.arrays["episode_index"])[rows]
-        frame = np.asarray(output.arrays["frame_index"])[rows]
-        if (
-            len(episode) != len(data.episode_index)
-            or not np.array_equal(episode, data.episode_index)
-            or not np.array_equal(frame, data.frame_index)
-        ):
-            raise SBRError(
-                f"The {what} at {root} no longer matches this retrieval: it has {len(data.episode_index)} "
-                f"frames in {len(data.episodes)} episodes, the retrieval read {len(episode)} frames in "
-                f"{len(np.unique(episode))}. Pass the dataset it was run on with {flag}, or re-run "
-                "`lerobot-sbr retrieve`."
-            )
-        sources[source_id] = data
-    return sources
+    name, role = entry["name"], entry["role"]
+    flag = {MAIN_ROLE: "--source-root", EXPERT_ROLE: "--expert-root"}.get(role, f"--prior-root {name}=")
+    what = {MAIN_ROLE: "source dataset", EXPERT_ROLE: "expert dataset"}.get(role, f"prior dataset {name}")
+    repo_id = entry.get("repo_id")
+    root = Path(override) if override else Path(entry["root"]) if entry.get("root") else None
+    if root is None or not root.exists():
+        raise SBRError(
+            f"The {what} of this retrieval ({repo_id}, at {root}) is missing: {root} does not exist. "
+            f"inspect reads camera frames, states and actions from it. Restore it there, or pass its "
+            f"new location with {flag}FOLDER."
+        )
+    try:
+        dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"), flag=flag.strip())
+    except SBRError as e:
+        raise SBRError(f"The {what} of this retrieval cannot be opened: {e}") from e
+    data = read_source(dataset)
+    data.key_map = dict(entry.get("camera_map") or {})
+    rows = np.asarray(output.arrays["source"]) == int(entry["index"])
+    episode = np.asarray(output.arrays["episode_index"])[rows]
+    frame = np.asarray(output.arrays["frame_index"])[rows]
+    if (
+        len(episode) != len(data.episode_index)
+        or not np.array_equal(episode, data.episode_index)
+        or not np.array_equal(frame, data.frame_index)
+    ):
+        raise SBRError(
+            f"The {what} at {root} no longer matches this retrieval: it has {len(data.episode_index)} "
+            f"frames in {len(data.episodes)} episodes, the retrieval read {len(episode)} frames in "
+            f"{len(np.unique(episode))}. Pass the dataset it was run on with {flag}FOLDER, or re-run "
+            "`lerobot-sbr retrieve`."
+        )
+    return data
 
 
-def parse_episode_selection(text: str | None, table: FrameTable) -> list[tuple[int, int]]:
-    """Parses ``--episodes`` (``"0-5,9"``; ``"e0-2"`` for episodes of a separate expert dataset).
+def episode_prefix(entry: dict) -> str:
+    """How ``--episodes`` and the timelines mark a dataset's episodes: nothing for the main dataset, ``e``
+    for a separate expert dataset, ``p1:`` for the first prior."""
+    return {MAIN_ROLE: "", EXPERT_ROLE: "e"}.get(entry["role"], f"{entry['name']}:")
+
+
+def episode_names(report: Mapping) -> dict[int, str]:
+    """The ``--episodes`` prefix of each source index of a report."""
+    return {int(e["index"]): episode_prefix(e) for e in source_entries(report)}
+
+
+def _selection_parts(text: str, prefixes: dict[int, str]) -> dict[int, list[str]]:
+    """``--episodes`` split by dataset: ``'0-5,e1,p1:3-4'`` -> ``{0: ['0-5'], 1: ['1'], 2: ['3-4']}``."""
+    by_prefix = {prefix: source for source, prefix in prefixes.items()}
+    parts: dict[int, list[str]] = {}
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        prefix = part.split(":", 1)[0] + ":" if ":" in part else part[0].lower() if part[0] in "eE" else ""
+        if prefix not in by_prefix:
+            known = [p for p in prefixes.values() if p] or ["none"]
+            raise SBRError(
+                f"--episodes {text!r}: {part!r} names a dataset this retrieval does not have (prefixes: "
+                f"{known}); write it like '0-5,9', 'e0-2' (expert dataset) or 'p1:0-3' (first prior)."
+            )
+        parts.setdefault(by_prefix[prefix], []).append(part[len(prefix) :])
+    return parts
+
+
+def parse_episode_selection(
+    text: str | None, table: FrameTable, prefixes: dict[int, str] | None = None
+) -> list[tuple[int, int]]:
+    """Parses ``--episodes`` (``"0-5,9"``; ``"e0-2"`` for a separate expert dataset, ``"p1:0-3"`` for the
+    first prior).
 
     Args:
         text: The list, or None for every episode.
         table: The frame table (what episodes exist).
+        prefixes: The prefix of each source index (:func:`episode_names`); default main and expert.
 
     Returns:
         ``(source, episode)`` pairs, source dataset first, sorted.
@@ -390,30 +446,38 @@ def parse_episode_selection(text: str | None, table: FrameTable) -> list[tuple[i
     available = table.episodes()
     if text is None:
         return available
-    example = "'0-5,9' (source episodes; 'e0-2' for episodes of a separate expert dataset)"
-    by_source: dict[int, list[str]] = {MAIN_SOURCE: [], EXPERT_SOURCE: []}
-    for part in (p.strip() for p in text.split(",")):
-        if part:
-            source = EXPERT_SOURCE if part[0] in "eE" else MAIN_SOURCE
-            by_source[source].append(part[1:] if source == EXPERT_SOURCE else part)
-    if not any(by_source.values()):
-        raise SBRError(f"--episodes {text!r} is empty; write it like '0-5,9'.")
+    prefixes = prefixes or {MAIN_SOURCE: "", EXPERT_SOURCE: "e"}
+    example = "'0-5,9' (source episodes; 'e0-2' for a separate expert dataset, 'p1:0-3' for a prior)"
     chosen: set[tuple[int, int]] = set()
-    for source, parts in by_source.items():
-        if parts:
-            present = {e for s, e in available if s == source}
-            ranges = parse_ranges(",".join(parts), "--episodes", example)
-            chosen.update((source, e) for e in expand_ranges(ranges, present))
+    parts = _selection_parts(text, prefixes)
+    if not parts:
+        raise SBRError(f"--episodes {text!r} is empty; write it like '0-5,9'.")
+    for source, texts in parts.items():
+        present = {e for s, e in available if s == source}
+        ranges = parse_ranges(",".join(texts), "--episodes", example)
+        chosen.update((source, e) for e in expand_ranges(ranges, present))
     unknown = sorted(chosen - set(available))
     if unknown:
-        main = [e for s, e in available if s == MAIN_SOURCE]
-        expert = [e for s, e in available if s == EXPERT_SOURCE]
-        has = f"episodes {min(main)}-{max(main)}" if main else "no episodes"
-        if expert:
-            has += f" (and expert-dataset episodes e{min(expert)}-e{max(expert)})"
-        names = [f"{'e' if s == EXPERT_SOURCE else ''}{e}" for s, e in unknown[:10]]
-        raise SBRError(f"--episodes names {names}, which this retrieval does not have; it has {has}.")
+        names = [f"{prefixes.get(s, '')}{e}" for s, e in unknown[:10]]
+        held = _episodes_held(available, prefixes)
+        raise SBRError(f"--episodes names {names}, which this retrieval does not have; it has {held}.")
     return sorted(chosen)
+
+
+def _episodes_held(available: list[tuple[int, int]], prefixes: dict[int, str]) -> str:
+    """``episodes 0-9 (and e0-e2, p1:0-p1:6)``: the episode range of each dataset, for messages."""
+    ranges = []
+    for source in sorted({s for s, _ in available}):
+        eps = [e for s, e in available if s == source]
+        p = prefixes.get(source, "")
+        what = "expert-dataset episodes " if p == "e" else ""
+        ranges.append(f"{what}{p}{min(eps)}-{p}{max(eps)}")
+    if not ranges:
+        return "no episodes"
+    main = MAIN_SOURCE in {s for s, _ in available}
+    head = f"episodes {ranges[0]}" if main else "no episodes"
+    rest = ranges[1:] if main else ranges
+    return head + (f" (and {', '.join(rest)})" if rest else "")
 
 
 def has_sbr_columns(root: str | Path) -> bool:

@@ -39,7 +39,9 @@ from lerobot_sbr.datasets.retrieval_output import (
     MAIN_SOURCE,
     expert_output_episode,
     segments_of,
+    source_entries,
 )
+from lerobot_sbr.datasets.source_matching import parse_name_map
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.latent_map import LATENT_MAPS, LatentMap, latent_map
 from lerobot_sbr.inspection.output import (
@@ -55,6 +57,7 @@ from lerobot_sbr.inspection.output import (
     class_color,
     class_label,
     criterion_names,
+    episode_names,
     has_sbr_columns,
     latent_name,
     load_columns_output,
@@ -83,7 +86,7 @@ class InspectOptions:
         target: The retrieval output: its folder, or its repo id (with ``root``, or in the LeRobot cache).
         root: The output's folder when ``target`` is a repo id.
         episodes: Source episodes to log, e.g. ``"0-5,9"`` (``"e0-2"``: episodes of a separate expert
-            dataset); None for all.
+            dataset, ``"p1:0-3"``: of the first prior); None for all.
         save: Write the recording to this ``.rrd`` file.
         spawn: Stream to a local Rerun viewer (started if needed); the default when no sink is chosen.
         serve: Serve a web viewer on ``port`` (and the data over gRPC on ``grpc_port``).
@@ -92,6 +95,7 @@ class InspectOptions:
         latent_map: ``pca`` or ``tsne``.
         source_root: The source dataset's folder, when it moved since the retrieval.
         expert_root: A separate expert dataset's folder, when it moved.
+        prior_roots: ``NAME=FOLDER`` for priors (``p1``...) that moved since the retrieval.
         jpeg_quality: JPEG quality of the logged camera frames (1-100).
         serve_memory_limit: How much the gRPC server buffers for viewers that connect late.
     """
@@ -107,6 +111,7 @@ class InspectOptions:
     latent_map: str = "pca"
     source_root: str | None = None
     expert_root: str | None = None
+    prior_roots: list[str] | None = None
     jpeg_quality: int = 85
     serve_memory_limit: str = "50%"
 
@@ -138,6 +143,7 @@ class EpisodeView:
     is_expert: bool
     timeline: str
     from_output: bool = False  # an episode of the output itself (its side files are gone)
+    dataset_name: str = ""  # the --episodes prefix of its dataset without ':' ("" main, "e" expert, "p1")
 
     @property
     def frame_timeline(self) -> str:
@@ -151,10 +157,12 @@ class EpisodeView:
 
     @property
     def label(self) -> str:
-        """How the text calls it."""
+        """How the text calls it (``episode 3``, ``expert-dataset episode 1``, ``p1 episode 4``)."""
         if self.from_output:
             return f"output episode {self.episode}"
-        return f"{'expert-dataset ' if self.source == EXPERT_SOURCE else ''}episode {self.episode}"
+        if self.source == MAIN_SOURCE:
+            return f"episode {self.episode}"
+        return f"{'expert-dataset' if self.dataset_name == 'e' else self.dataset_name} episode {self.episode}"
 
 
 @dataclass
@@ -195,26 +203,41 @@ class InspectResult:
             self.recording.disconnect()
 
 
-def timeline_name(source: int, episode: int, is_expert: bool, width: int, from_output: bool = False) -> str:
-    """``ep005``, ``ep001_expert``, or ``expert_ds_ep002`` for an episode of a separate expert dataset;
-    ``out_ep003`` (``out_ep000_expert``) for an output episode when only the output's columns are left."""
+def timeline_name(
+    source: int, episode: int, is_expert: bool, width: int, from_output: bool = False, dataset: str = ""
+) -> str:
+    """``ep005``, ``ep001_expert``, ``expert_ds_ep002`` for an episode of a separate expert dataset,
+    ``p1_ep004`` for one of the first prior; ``out_ep003`` (``out_ep000_expert``) for an output episode when
+    only the output's columns are left."""
     if from_output:
         return f"out_ep{episode:0{width}d}" + ("_expert" if is_expert else "")
-    if source == EXPERT_SOURCE:
+    if source == EXPERT_SOURCE and dataset in ("", "e"):
         return f"expert_ds_ep{episode:0{width}d}"
+    if source != MAIN_SOURCE:
+        return f"{dataset}_ep{episode:0{width}d}"
     return f"ep{episode:0{width}d}" + ("_expert" if is_expert else "")
 
 
 def episode_views(
-    table: FrameTable, sources: dict[int, object], selection: list[tuple[int, int]], from_output: bool = False
+    table: FrameTable,
+    sources: dict[int, object],
+    selection: list[tuple[int, int]],
+    from_output: bool = False,
+    prefixes: dict[int, str] | None = None,
 ) -> list[EpisodeView]:
-    """The logged episodes, with their rows in the arrays (or the output) and in their dataset."""
+    """The logged episodes, with their rows in the arrays (or the output) and in their dataset.
+
+    Args:
+        prefixes: The ``--episodes`` prefix of each source index (``episode_names``); default main/expert.
+    """
     width = max(3, len(str(int(table.episode.max()))) if len(table) else 3)
+    prefixes = prefixes or {MAIN_SOURCE: "", EXPERT_SOURCE: "e"}
     views = []
     for source, episode in selection:
         rows = table.episode_rows(source, episode)
         start = sources[source].row_of_episode_start[episode]
         is_expert = bool(table.is_expert[rows].all())
+        dataset = prefixes.get(source, "").rstrip(":")
         views.append(
             EpisodeView(
                 source,
@@ -222,8 +245,9 @@ def episode_views(
                 rows,
                 slice(start, start + len(rows)),
                 is_expert,
-                timeline_name(source, episode, is_expert, width, from_output),
+                timeline_name(source, episode, is_expert, width, from_output, dataset),
                 from_output,
+                dataset,
             )
         )
     return views
@@ -261,11 +285,13 @@ def _runs(values: np.ndarray) -> list[tuple[int, int]]:
 
 
 def segment_label(segment: dict) -> str:
-    """The label of a segment in the lanes view."""
+    """The label of a segment in the lanes view (``p1 ep 4 ...`` for a segment of a prior)."""
     steps = segment.get("steps") or []
     step_text = f"step {steps[0]}" if len(steps) == 1 else f"steps {min(steps)}-{max(steps)}" if steps else ""
+    name = segment.get("source_name", "main")
+    dataset = "" if name == "main" else f"{name} "
     return (
-        f"ep {segment['source_episode']} frames {segment['start']}-{segment['end']} "
+        f"{dataset}ep {segment['source_episode']} frames {segment['start']}-{segment['end']} "
         f"-> output ep {segment['output_episode']} ({step_text})"
     )
 
@@ -273,10 +299,10 @@ def segment_label(segment: dict) -> str:
 def lane_classes(table: FrameTable, view: EpisodeView, report: dict) -> np.ndarray:
     """Frame classes of one episode for the lanes: the frame table's, with context frames marked."""
     classes = table.category[view.rows].copy()
-    if view.source != MAIN_SOURCE or view.is_expert:
+    if view.is_expert:
         return classes
     frames = table.frame[view.rows]
-    for seg in segments_of(report, view.episode):
+    for seg in segments_of(report, view.episode, view.source):
         inside = (frames >= int(seg["start"])) & (frames <= int(seg["end"])) & (classes < RETRIEVED)
         classes[inside] = CONTEXT
     return classes
@@ -418,12 +444,31 @@ def _report_markdown(output: RetrievalOutput, lmap: LatentMap | None) -> str:
         f"{len(r.get('segments', []))} segments",
         f"- {len(r['expert_episodes'])} expert episodes ({r.get('num_expert_frames')} frames), "
         f"{len(r['imperfect_episodes'])} imperfect ({r.get('num_imperfect_frames')} frames)",
+        *_sources_markdown(r),
         "",
         f"Latent map: {latent_name(r)}, {lmap.description}. Colours: expert green, retrieved by step "
         f"(purple = step 0 to yellow = step K-1), reached ({crit} > {thr}, not retrieved) light blue, "
         "rejected grey; the white dot is the current frame.",
     ]
     return "\n".join(lines)
+
+
+def _sources_markdown(report: dict) -> list[str]:
+    """One line per dataset the retrieval read beside the main one, with what was retrieved from it."""
+    counts = report.get("retrieved_by_source") or {}
+    lines = []
+    for entry in source_entries(report)[1:]:
+        c = counts.get(entry["name"])
+        got = (
+            f": {c['retrieved']} of {c['imperfect_frames']} frames retrieved, {c['segments']} segments"
+            if c
+            else ""
+        )
+        lines.append(f"- {entry['role']} dataset `{entry['name']}` = `{entry.get('repo_id')}`{got}")
+    main = counts.get("main")
+    if main and lines:
+        lines.insert(0, f"- main dataset: {main['retrieved']} of {main['imperfect_frames']} frames retrieved")
+    return lines
 
 
 def _episode_markdown(output: RetrievalOutput, view: EpisodeView, classes: np.ndarray) -> str:
@@ -452,7 +497,7 @@ def _episode_markdown(output: RetrievalOutput, view: EpisodeView, classes: np.nd
         f"context, {int((classes == REJECTED).sum())} rejected.",
         "",
     ]
-    segs = segments_of(r, view.episode) if view.source == MAIN_SOURCE else []
+    segs = segments_of(r, view.episode, view.source)
     if segs:
         lines += [
             "| output episode | frames written | retrieved | steps |",
@@ -632,7 +677,9 @@ class _Logger:
 
         data, n, images = self.sources[view.source], len(view.rows), 0
         for key in self.cameras:
-            pixels = decode_episode_frames(data.dataset, key, view.episode, view.dataset_rows)
+            pixels = decode_episode_frames(
+                data.dataset, data.source_key(key), view.episode, view.dataset_rows
+            )
             if len(pixels) != n:
                 raise SBRError(
                     f"Camera {key} of {view.label} decoded {len(pixels)} frames for {n} dataset rows; the "
@@ -718,12 +765,12 @@ class _Logger:
         """Each segment as a labelled range: its label from ``start`` to ``end``, a reset after ``end``."""
         import rerun as rr
 
-        if view.source != MAIN_SOURCE or view.is_expert:
+        if view.is_expert:
             return
         position = {int(f): i for i, f in enumerate(frames)}
         dt = float(np.median(np.diff(seconds))) if len(seconds) > 1 else 0.0
         changes: dict[int, tuple[float, str]] = {}
-        for seg in segments_of(self.output.report, view.episode):
+        for seg in segments_of(self.output.report, view.episode, view.source):
             start, end = int(seg["start"]), int(seg["end"])
             after = end + 1
             after_s = seconds[position[after]] if after in position else seconds[position[end]] + dt
@@ -824,7 +871,8 @@ def _load_for_inspect(opts: InspectOptions) -> tuple[RetrievalOutput, dict, Late
         output, sources = load_columns_output(root, repo_id)
         return output, sources, None
     output = load_retrieval_output(root)
-    sources = load_source_datasets(output, opts.source_root, opts.expert_root)
+    prior_roots = parse_name_map(opts.prior_roots, "--prior-root", "NAME=FOLDER", "p1=/data/play")
+    sources = load_source_datasets(output, opts.source_root, opts.expert_root, prior_roots)
     return output, sources, latent_map(output.arrays["latents"], opts.latent_map)
 
 
@@ -845,8 +893,9 @@ def run_inspect(opts: InspectOptions) -> InspectResult:
     opts.validate()
     output, sources, lmap = _load_for_inspect(opts)
     table = output.table
-    selection = parse_episode_selection(opts.episodes, table)
-    views = episode_views(table, sources, selection, from_output=output.from_columns)
+    prefixes = episode_names(output.report)
+    selection = parse_episode_selection(opts.episodes, table, prefixes)
+    views = episode_views(table, sources, selection, output.from_columns, prefixes)
     interesting = [v for v in views if (table.step[v.rows] >= 0).any()] or views
     blueprint = make_blueprint(
         [camera_name(k) for k in camera_keys(sources[MAIN_SOURCE].dataset)],

@@ -34,6 +34,7 @@ METHODS = ("sbr", "ilid")
 
 SOURCE = "source dataset"
 EXPERTS = "expert episodes (exactly one)"
+PRIORS = "more imperfect datasets (priors)"
 SEARCH = "search"
 CAMERAS = "camera features"
 ENCODER = "state encoder"
@@ -42,7 +43,7 @@ OUTPUT = "output"
 SEED_MAX = 2**32 - 1  # numpy's seeds are 32-bit
 SCRATCH_SIZE_MIN, SCRATCH_SIZE_MAX = 8, 256  # 256: 196 KB per camera frame held in memory
 # --config keys that hold a folder or file: a relative path in the file is relative to the file's folder.
-PATH_KEYS = ("root", "expert_root", "output_root", "cache_dir")
+PATH_KEYS = ("root", "expert_root", "prior_root", "output_root", "cache_dir")
 # --config keys that hold a local file or a hub repo id: resolved like PATH_KEYS only when the file exists.
 FILE_OR_REPO_KEYS = ("r3m_weights", "resnet_weights")
 
@@ -121,6 +122,36 @@ class RetrieveOptions:
             "--expert-success-key",
             EXPERTS,
             "Per-frame boolean feature (e.g. next.success): episodes whose last frame is true are expert.",
+        ),
+    )
+    prior_repo_id: list[str] | None = _option(
+        None,
+        Flag(
+            "--prior-repo-id",
+            PRIORS,
+            "Datasets to retrieve from beside the source's imperfect episodes (same robot, fps and features; "
+            "every episode of a prior is imperfect), e.g. lab/play lab/other_task.",
+        ),
+    )
+    prior_root: list[str] | None = _option(
+        None, Flag("--prior-root", PRIORS, "Local folders of --prior-repo-id, one per repo id, same order.")
+    )
+    camera_map: list[str] | None = _option(
+        None,
+        Flag(
+            "--camera-map",
+            PRIORS,
+            "Cameras of the expert dataset or priors named otherwise than the source's: OTHER=MAIN pairs, "
+            "e.g. wrist=hand.",
+        ),
+    )
+    joint_map: list[str] | None = _option(
+        None,
+        Flag(
+            "--joint-map",
+            PRIORS,
+            "State/action dimension names of the expert dataset or priors that differ from the source's "
+            "(same order): OTHER=MAIN pairs.",
         ),
     )
     method: str = _option(
@@ -383,6 +414,31 @@ class RetrieveOptions:
                 "--expert-repo-id or --expert-success-key."
             )
         self._validate_expert_root()
+        self._validate_priors()
+
+    def _validate_priors(self) -> None:
+        """Checks the prior flags: one root per repo id, each prior another dataset, the maps well-formed."""
+        from lerobot_sbr.datasets.source_matching import parse_name_map
+
+        repos, roots = self.prior_repo_id or [], self.prior_root or []
+        if roots and len(roots) != len(repos):
+            raise SBRError(
+                f"--prior-root gives {len(roots)} folder(s) for {len(repos)} --prior-repo-id; give one "
+                "folder per repo id, in the same order (or no --prior-root to use the hub / HF cache)."
+            )
+        seen = {_dataset_identity(self.repo_id, self.root)}
+        if self.expert_repo_id:
+            seen.add(_dataset_identity(self.expert_repo_id, self.expert_root))
+        for i, repo in enumerate(repos):
+            identity = _dataset_identity(repo, roots[i] if roots else None)
+            if identity in seen:
+                raise SBRError(
+                    f"--prior-repo-id {repo} ({roots[i] if roots else 'hub'}) is given twice or is the "
+                    "source or expert dataset itself; each prior must be another dataset."
+                )
+            seen.add(identity)
+        parse_name_map(self.camera_map, "--camera-map")
+        parse_name_map(self.joint_map, "--joint-map")
 
     def _validate_numbers(self) -> None:
         """Checks what the engine configs do not: every number finite, the learning rate positive, the
@@ -431,6 +487,11 @@ class RetrieveOptions:
                 "another dataset. To take experts from the source, use --expert-episodes, --expert-task or "
                 "--expert-success-key."
             )
+
+
+def _dataset_identity(repo_id: str, root: str | None) -> str:
+    """What tells datasets apart: the resolved folder, or the repo id for one from the hub."""
+    return str(Path(root).resolve()) if root else f"hub:{repo_id}"
 
 
 @dataclass(frozen=True)
@@ -656,7 +717,12 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
             continue  # null: the default
         value = _checked_value(value, OPTIONS_BY_DEST[key], path)
         if key in PATH_KEYS + FILE_OR_REPO_KEYS:
-            value = _resolve_path(key, value, path.resolve().parent)
+            folder = path.resolve().parent
+            value = (
+                [_resolve_path(key, v, folder) for v in value]
+                if isinstance(value, list)
+                else _resolve_path(key, value, folder)
+            )
         checked[key] = value
     return checked
 

@@ -26,17 +26,21 @@ from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_fea
 from lerobot_sbr.datasets.dataset_card import push_card, push_to_hub_kwargs, write_card
 from lerobot_sbr.datasets.reading import (
     SourceData,
-    check_same_features,
     load_lerobot_dataset,
     read_source,
     select_expert_episodes,
 )
 from lerobot_sbr.datasets.retrieval_output import (
+    EXPERT_ROLE,
     EXPERT_SOURCE,
+    MAIN_ROLE,
     MAIN_SOURCE,
+    PRIOR_ROLE,
     RetrievalArrays,
     RetrievalReport,
+    prior_name,
 )
+from lerobot_sbr.datasets.source_matching import check_same_features, output_key_map, parse_name_map
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
 from lerobot_sbr.engine.action_agreement import action_agreement
@@ -60,8 +64,6 @@ from lerobot_sbr.versions import package_versions
 
 logger = logging.getLogger(__name__)
 
-SOURCE_NAMES = {MAIN_SOURCE: "main", EXPERT_SOURCE: "expert"}  # OutputEpisode.source_name of each source
-
 
 @dataclass
 class RetrieveOutcome:
@@ -83,14 +85,16 @@ class RetrieveOutcome:
 @dataclass
 class Pool:
     """Every frame of the run as one table: the source dataset's rows, then (with ``--expert-repo-id``)
-    the expert dataset's.
+    the expert dataset's, then each prior's (``--prior-repo-id``).
 
     Attributes:
-        sources: The datasets read, indexed by the ``source`` column (``MAIN_SOURCE``, ``EXPERT_SOURCE``).
+        sources: The datasets read, indexed by the ``source`` column (``MAIN_SOURCE``, ``EXPERT_SOURCE``,
+            then the priors).
         expert_source: The source of the expert episodes: ``EXPERT_SOURCE`` for a separate expert dataset,
             else ``MAIN_SOURCE``.
         expert_episodes: Expert episode indices, in the expert source.
-        imperfect_episodes: Imperfect episode indices, in the main source.
+        imperfect_episodes: Imperfect episode indices, in the main source (every prior episode is imperfect
+            too).
         source: Source of each row, (N,) int8.
         episode_index: Episode of each row in its dataset, (N,).
         frame_index: Frame of each row in its episode, (N,).
@@ -100,6 +104,7 @@ class Pool:
         image_kind: The camera features used (``none`` when no camera is).
         cameras: Camera keys used.
         camera_stats: Feature-cache hits and misses and decode/encode seconds, summed over the sources.
+        priors: The sources that are priors.
     """
 
     sources: list[SourceData]
@@ -115,6 +120,7 @@ class Pool:
     image_kind: str
     cameras: list[str]
     camera_stats: dict
+    priors: list[int] = field(default_factory=list)
 
     @property
     def main(self) -> SourceData:
@@ -138,10 +144,26 @@ class Pool:
 
     @cached_property
     def imperfect_rows(self) -> np.ndarray:
-        """Indices of the rows of the imperfect episodes (all in the main source)."""
-        return np.flatnonzero(
-            (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
-        )
+        """Indices of the rows of the imperfect episodes: the main source's and every prior's."""
+        main = (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
+        return np.flatnonzero(main | np.isin(self.source, self.priors))
+
+    @property
+    def source_names(self) -> list[str]:
+        """The name of each source: ``main``, ``expert`` (a separate expert dataset), ``p1``, ``p2``..."""
+        first_prior = len(self.sources) - len(self.priors)
+        return [
+            MAIN_ROLE
+            if i == MAIN_SOURCE
+            else EXPERT_ROLE
+            if i < first_prior
+            else prior_name(i - first_prior + 1)
+            for i in range(len(self.sources))
+        ]
+
+    def source_role(self, index: int) -> str:
+        """``main``, ``expert`` or ``prior``."""
+        return PRIOR_ROLE if index in self.priors else self.source_names[index]
 
     @cached_property
     def standardized(self) -> tuple[np.ndarray, np.ndarray]:
@@ -151,11 +173,27 @@ class Pool:
         states = BlockStandardizer.fit(self.states, self.main.block_dims, names).transform(self.states)
         return states, standardize_actions(self.actions)
 
-    @property
+    @cached_property
+    def _episode_offset(self) -> int:
+        return max(max(s.episodes) for s in self.sources) + 1
+
+    @cached_property
     def training_episodes(self) -> np.ndarray:
-        """Episode of each row, numbered apart per source, for the world model's windows."""
-        offset = max(self.main.episodes) + 1
-        return self.episode_index + self.source.astype(np.int64) * offset
+        """Episode of each row, numbered apart per source (the world model's windows and the search's
+        predecessors stay inside one episode of one dataset)."""
+        return self.episode_index + self.source.astype(np.int64) * self._episode_offset
+
+    def split_episode(self, numbered: int) -> tuple[int, int]:
+        """The ``(source, episode)`` of an episode number of :attr:`training_episodes`."""
+        return divmod(int(numbered), self._episode_offset)
+
+    def numbered_lengths(self) -> dict[int, int]:
+        """Frames of every episode, by its :attr:`training_episodes` number."""
+        return {
+            i * self._episode_offset + ep: n
+            for i, s in enumerate(self.sources)
+            for ep, n in s.episode_lengths.items()
+        }
 
 
 def _overlaps(a: Path, b: Path) -> bool:
@@ -184,6 +222,9 @@ def resolve_output(opts: RetrieveOptions) -> tuple[str, Path]:
             Path(opts.expert_root) if opts.expert_root else Path(HF_LEROBOT_HOME) / opts.expert_repo_id
         )
         protected["expert dataset (--expert-root)"] = expert_root.resolve()
+    for i, prior in enumerate(opts.prior_repo_id or []):
+        folder = Path(opts.prior_root[i]) if opts.prior_root else Path(HF_LEROBOT_HOME) / prior
+        protected[f"prior dataset {prior} (--prior-root)"] = folder.resolve()
     for name, folder in protected.items():
         if _overlaps(root, folder):
             raise SBRError(
@@ -288,13 +329,25 @@ def handle_target(opts: RetrieveOptions) -> OutputTarget:
 
 
 def read_sources(opts: RetrieveOptions) -> list[SourceData]:
-    """The source dataset, and the expert dataset after it when there is one (checked to match)."""
+    """The source dataset, then the expert dataset when there is one, then the priors; each checked to
+    match the source's features and fps (after ``--camera-map``/``--joint-map``)."""
     main = read_source(load_lerobot_dataset(opts.repo_id, opts.root, opts.revision))
-    if not opts.expert_repo_id:
-        return [main]
-    experts = load_lerobot_dataset(opts.expert_repo_id, opts.expert_root, flag="--expert-root")
-    check_same_features(main.dataset, experts)
-    return [main, read_source(experts)]
+    others = [(opts.expert_repo_id, opts.expert_root, "--expert-root", "expert dataset")] * bool(
+        opts.expert_repo_id
+    )
+    for i, repo in enumerate(opts.prior_repo_id or []):
+        root = opts.prior_root[i] if opts.prior_root else None
+        others.append((repo, root, "--prior-root", f"prior dataset {prior_name(i + 1)}"))
+    cameras = parse_name_map(opts.camera_map, "--camera-map")
+    joints = parse_name_map(opts.joint_map, "--joint-map")
+    sources = [main]
+    for repo, root, flag, what in others:
+        dataset = load_lerobot_dataset(repo, root, flag=flag)
+        check_same_features(main.dataset, dataset, what, cameras, joints)
+        source = read_source(dataset)
+        source.key_map = output_key_map(dataset, cameras)
+        sources.append(source)
+    return sources
 
 
 def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
@@ -308,15 +361,17 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
             main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
         )
         imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
-    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image)
-    if not imperfect_episodes:
+    priors = list(range(len(sources) - len(opts.prior_repo_id or []), len(sources)))
+    if not imperfect_episodes and not priors:
         raise SBRError(
             f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
-            "from. Select fewer expert episodes or add imperfect ones."
+            "from. Select fewer expert episodes, add imperfect ones, or retrieve from other datasets "
+            "with --prior-repo-id."
         )
+    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image)
     pool = Pool(
         sources=sources,
-        expert_source=len(sources) - 1,
+        expert_source=EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE,
         expert_episodes=list(expert_episodes),
         imperfect_episodes=imperfect_episodes,
         source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)]),
@@ -328,6 +383,7 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
         image_kind=kind,
         cameras=cameras,
         camera_stats=stats,
+        priors=priors,
     )
     logger.debug(
         "Pool: %d rows from %d dataset(s), %d expert, %d imperfect; cameras %s (%s)",
@@ -361,13 +417,13 @@ def _add_camera_blocks(
     for f in features:
         for key, value in f.stats.items():
             stats[key] = stats.get(key, 0) + value
-    kind = features[0].kind
+    kind, keys = features[0].kind, list(features[0].blocks)  # every source's blocks in the main's order
     if kind == "scratch":
-        images = _rows([np.stack(list(f.blocks.values()), axis=1) for f in features])
-        return kind, list(features[0].blocks), stats, images
+        images = _rows([np.stack([f.blocks[k] for k in keys], axis=1) for f in features])
+        return kind, keys, stats, images
     for source, f in zip(sources, features, strict=True):
-        source.blocks.extend(f.blocks.items())
-    return kind, list(features[0].blocks), stats, None
+        source.blocks.extend((k, f.blocks[k]) for k in keys)
+    return kind, keys, stats, None
 
 
 def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, TrainingLog | None]:
@@ -412,14 +468,14 @@ def handle_delta_choice(
     e, o = pool.expert_rows, pool.imperfect_rows
     config = AutoDeltaConfig(criterion=opts.delta_criterion, seed=opts.world_model.seed)
     if config.criterion == "expert_spread":
-        choice = choose_by_expert_spread(latents[e], pool.episode_index[e], latents[o], config)
+        choice = choose_by_expert_spread(latents[e], pool.training_episodes[e], latents[o], config)
     else:
         states, actions = pool.standardized
         choice = choose_by_holdout(
             (latents[e], latents[o]),
             (states[e], states[o]),
             (actions[e], actions[o]),
-            (pool.episode_index[e], pool.episode_index[o]),
+            (pool.training_episodes[e], pool.training_episodes[o]),
             opts.search_config(config.candidates[0]),
             config,
         )
@@ -433,7 +489,7 @@ def handle_search(pool: Pool, latents: np.ndarray, opts: RetrieveOptions) -> dic
     is ``--ilid-threshold``) from the expert rows through the imperfect ones."""
     expert = latents[pool.expert_rows]
     imperfect = latents[pool.imperfect_rows]
-    episodes = pool.episode_index[pool.imperfect_rows]
+    episodes = pool.training_episodes[pool.imperfect_rows]
     if opts.method == "ilid":
         result = ilid_select(expert, imperfect, episodes, opts.ilid_config(), opts.progress)
         return dict.fromkeys(opts.deltas, result)
@@ -463,6 +519,7 @@ def handle_report(
             if pool.expert_source == EXPERT_SOURCE
             else None
         ),
+        sources=_source_entries(pool, opts),
         expert_selection={key: getattr(opts, key) for key in expert_selection},
         expert_episodes=[int(e) for e in pool.expert_episodes],
         imperfect_episodes=[int(e) for e in pool.imperfect_episodes],
@@ -480,6 +537,21 @@ def handle_report(
         search={str(delta): _search_summary(result) for delta, result in results.items()},
         versions=_versions(),
     )
+
+
+def _source_entries(pool: Pool, opts: RetrieveOptions) -> list[dict]:
+    """The report's ``sources``: every dataset read, by the index of the ``source`` arrays."""
+    entries = []
+    for i, (source, name) in enumerate(zip(pool.sources, pool.source_names, strict=True)):
+        entry = {"index": i, "name": name, "role": pool.source_role(i), "repo_id": source.dataset.repo_id}
+        entry["root"] = str(Path(source.dataset.root).resolve())
+        entry["revision"] = opts.revision if i == MAIN_SOURCE else None
+        entry["num_episodes"] = len(source.episodes)
+        entry["num_frames"] = int(len(source.episode_index))
+        if source.key_map:
+            entry["camera_map"] = dict(source.key_map)
+        entries.append(entry)
+    return entries
 
 
 def _camera_stats_summary(stats: dict) -> dict:
@@ -538,20 +610,26 @@ def handle_output_episodes(
     fractional split keeps both kinds.
 
     Returns:
-        The output episodes in order and the retrieved segments (one output episode each).
+        The output episodes in order and the retrieved segments (one output episode each; ``source`` and
+        ``source_episode`` say which dataset and episode it comes from).
     """
     _check_retrieved(result, opts)
     factor = _agreement_factors(pool, result, opts)
-    experts, name = pool.experts, SOURCE_NAMES[pool.expert_source]
+    names = pool.source_names
+    experts = pool.experts
     episodes = []
     for ep in pool.expert_episodes:
         n = experts.episode_lengths[ep]
         steps, weights = np.full(n, EXPERT_STEP, np.int64), np.ones(n, np.float32)
-        episodes.append(OutputEpisode(experts, name, ep, 0, n - 1, steps, weights, kind="expert"))
+        episodes.append(
+            OutputEpisode(
+                experts, names[pool.expert_source], ep, 0, n - 1, steps, weights, "expert", pool.expert_source
+            )
+        )
     rows = pool.imperfect_rows
-    episode, frame = pool.episode_index[rows], pool.frame_index[rows]
+    episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
     segments = group_segments(
-        result.step, pool.main.episode_lengths, episode, frame, opts.context_before, opts.context_after
+        result.step, pool.numbered_lengths(), episode, frame, opts.context_before, opts.context_after
     )
     step_by_frame: dict[int, dict[int, int]] = {}
     for row in np.flatnonzero(result.retrieved):
@@ -564,27 +642,39 @@ def handle_output_episodes(
             padded_frames - sum(seg.length for seg in segments),
             len(segments),
         )
-    factor_by_frame: dict[int, np.ndarray] = {}
-    for ep in np.unique(episode):
-        frames = np.zeros(pool.main.episode_lengths[int(ep)], np.float32)
-        frames[frame[episode == ep]] = factor[episode == ep]
-        factor_by_frame[int(ep)] = frames
+    factor_by_frame = _per_episode_frames(episode, frame, factor, pool.numbered_lengths())
+    by_source = []
     for seg in segments:
         _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
         weights = weights * factor_by_frame[seg.source_episode][seg.start : seg.end + 1]
+        source, ep = pool.split_episode(seg.source_episode)
         episodes.append(
             OutputEpisode(
-                pool.main,
-                SOURCE_NAMES[MAIN_SOURCE],
-                seg.source_episode,
+                pool.sources[source],
+                names[source],
+                ep,
                 seg.start,
                 seg.end,
                 steps,
                 weights,
-                kind="retrieved",
+                "retrieved",
+                source,
             )
         )
-    return order_output_episodes(episodes), segments
+        by_source.append(dataclasses.replace(seg, source=source, source_episode=ep))
+    return order_output_episodes(episodes), by_source
+
+
+def _per_episode_frames(
+    episode: np.ndarray, frame: np.ndarray, values: np.ndarray, lengths: dict[int, int]
+) -> dict[int, np.ndarray]:
+    """``values`` (one per row) laid out per episode by frame index (0 where an episode has no row)."""
+    out: dict[int, np.ndarray] = {}
+    for ep in np.unique(episode):
+        frames = np.zeros(lengths[int(ep)], np.float32)
+        frames[frame[episode == ep]] = values[episode == ep]
+        out[int(ep)] = frames
+    return out
 
 
 def _agreement_factors(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> np.ndarray:
@@ -618,7 +708,11 @@ def _add_output_to_report(
     """Adds what the output holds to ``report``: segments, expert episodes, per-episode counts, totals, and
     which policies use the weights (with ``--for-unweighted-policy``, what leaving context out costs)."""
     expert_at, segment_at = output_episode_numbers(episodes)
-    report.segments = [{"output_episode": segment_at[i], **seg.to_dict()} for i, seg in enumerate(segments)]
+    names = pool.source_names
+    report.segments = [
+        {"output_episode": segment_at[i], **seg.to_dict(), "source_name": names[seg.source]}
+        for i, seg in enumerate(segments)
+    ]
     experts = [e for e in episodes if e.kind == "expert"]
     report.expert_output_episodes = [
         {
@@ -629,7 +723,8 @@ def _add_output_to_report(
         }
         for i, e in enumerate(experts)
     ]
-    report.per_source_episode = _per_episode_counts(result, pool.episode_index[pool.imperfect_rows], segments)
+    report.per_source_episode = _per_episode_counts(pool, result, segments)
+    report.retrieved_by_source = _retrieved_by_source(pool, result, segments)
     report.output = {
         "repo_id": target.repo_id,
         "root": str(target.root),
@@ -748,16 +843,35 @@ def _search_summary(result: SearchResult) -> dict:
     }
 
 
-def _per_episode_counts(result: SearchResult, episode: np.ndarray, segments: list[Segment]) -> dict:
+def _per_episode_counts(pool: Pool, result: SearchResult, segments: list[Segment]) -> dict:
+    """Frames, retrieved, expert-like and segments per imperfect episode, keyed ``<episode>`` for the main
+    dataset and ``<name>:<episode>`` for a prior."""
+    numbered = pool.training_episodes[pool.imperfect_rows]
+    names = pool.source_names
     out: dict[str, dict] = {}
-    for ep in np.unique(episode):
-        mask = episode == ep
+    for number in np.unique(numbered):
+        mask = numbered == number
+        source, ep = pool.split_episode(number)
         steps = result.step[mask]
-        out[str(int(ep))] = {
+        out[str(ep) if source == MAIN_SOURCE else f"{names[source]}:{ep}"] = {
             "frames": int(mask.sum()),
             "retrieved": int((steps >= 0).sum()),
             "expert_like": int(result.expert_like[mask].sum()),
-            "segments": sum(1 for s in segments if s.source_episode == ep),
+            "segments": sum(1 for s in segments if (s.source, s.source_episode) == (source, ep)),
+        }
+    return out
+
+
+def _retrieved_by_source(pool: Pool, result: SearchResult, segments: list[Segment]) -> dict:
+    """Per source that has imperfect frames: its imperfect frames, retrieved frames and segments."""
+    source = pool.source[pool.imperfect_rows]
+    out = {}
+    for index in np.unique(source):
+        mask = source == index
+        out[pool.source_names[int(index)]] = {
+            "imperfect_frames": int(mask.sum()),
+            "retrieved": int((result.step[mask] >= 0).sum()),
+            "segments": sum(1 for s in segments if s.source == index),
         }
     return out
 
@@ -817,8 +931,16 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
         out = outcome.report["output"]
         lines.append(
             f"Segments: {len(outcome.segments)} from "
-            f"{len({s.source_episode for s in outcome.segments})} imperfect episodes."
+            f"{len({(s.source, s.source_episode) for s in outcome.segments})} imperfect episodes."
         )
+        by_source = outcome.report.get("retrieved_by_source", {})
+        if len(by_source) > 1:
+            lines.append(
+                "Retrieved frames by dataset: "
+                + ", ".join(
+                    f"{name} {c['retrieved']} of {c['imperfect_frames']}" for name, c in by_source.items()
+                )
+            )
         lines.append(
             f"Wrote {out['num_episodes']} episodes ({out['num_frames']} frames) to {outcome.output_root} "
             f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"

@@ -10,9 +10,16 @@ import numpy as np
 import pytest
 from test_inspect import Rrd
 
-from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME, SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY, STEP_KEY
+from lerobot_sbr.constants import (
+    ARRAYS_NAME,
+    REPORT_NAME,
+    SOURCE_DATASET_KEY,
+    SOURCE_EPISODE_KEY,
+    SOURCE_FRAME_KEY,
+    STEP_KEY,
+)
 from lerobot_sbr.constants import WEIGHT_KEY as WEIGHT
-from lerobot_sbr.inspection.output import SBR_COLUMNS, has_sbr_columns
+from lerobot_sbr.inspection.output import ALL_SBR_COLUMNS, SBR_COLUMNS, has_sbr_columns
 from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
 
 
@@ -81,6 +88,7 @@ def _plain_with_sbr_columns(source_root: Path, out: Path):
             STEP_KEY: (lambda row, ep, frame: np.int64(-1), info("int64")),
             SOURCE_EPISODE_KEY: (lambda row, ep, frame: np.int64(ep), info("int64")),
             SOURCE_FRAME_KEY: (lambda row, ep, frame: np.int64(frame), info("int64")),
+            SOURCE_DATASET_KEY: (lambda row, ep, frame: np.int64(0), info("int64")),
         },
         output_dir=out,
         repo_id="test/plain_sbr",
@@ -102,7 +110,7 @@ def test_merge_with_a_dataset_without_sbr_columns(main_run, tmp_path):
     assert np.all(cols[WEIGHT][n_out:] == 1.0) and np.all(cols[STEP_KEY][n_out:] == -1)
     _inspect_columns(Path(merged.root), tmp_path / "merged.rrd")
     # Way 2: drop the sbr.* columns of the output (a plain dataset again, no weights).
-    stripped = remove_feature(output, list(SBR_COLUMNS), output_dir=tmp_path / "stripped", repo_id="t/s")
+    stripped = remove_feature(output, list(ALL_SBR_COLUMNS), output_dir=tmp_path / "stripped", repo_id="t/s")
     plain_merge = merge_datasets([stripped, plain], "test/plain_merge", output_dir=tmp_path / "plain_merge")
     assert not has_sbr_columns(plain_merge.root)
     assert plain_merge.meta.total_episodes == output.meta.total_episodes + plain.meta.total_episodes

@@ -282,6 +282,7 @@ def _copy_output(run, dest: Path, source_root: str | None = None) -> Path:
     report = json.loads((run.output_root / REPORT_NAME).read_text())
     if source_root is not None:
         report["source"]["root"] = source_root
+        report["sources"][0]["root"] = source_root
     (dest / REPORT_NAME).write_text(json.dumps(report))
     shutil.copy(run.output_root / ARRAYS_NAME, dest / ARRAYS_NAME)
     return dest

@@ -211,7 +211,7 @@ def test_expert_dataset_with_other_features(cli, fast_args, toy_video, experts_p
         "--expert-root",
         experts_plain.root,
     )
-    assert_fails(result, "features differ", "only in main", CAMERA, "same robot and cameras")
+    assert_fails(result, "does not match the main dataset's features", "only in main", CAMERA, "same robot")
     assert_nothing_written(out, toy_video, experts_plain)
 
 
