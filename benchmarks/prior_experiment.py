@@ -111,7 +111,8 @@ class PriorSpec:
         tasks: MetaWorld v3 tasks other than the target, with the target's observation features.
         n_expert: Expert episodes per prior dataset.
         n_imperfect: Imperfect episodes per prior dataset (the default noisy mix of the generator).
-        data_seed: ``make-dataset --seed`` of the prior datasets.
+        data_seed: ``make-dataset --seed`` of the prior datasets; another than the target's, whose initial
+            states a task of the same layout (reach-v3) would otherwise repeat exactly.
     """
 
     tasks: list[str] = field(
@@ -125,7 +126,7 @@ class PriorSpec:
     )
     n_expert: int = 10
     n_imperfect: int = 40
-    data_seed: int = 0
+    data_seed: int = 1  # not the target's: the same seed would repeat its initial states (see prior.json)
 
 
 @dataclass(frozen=True)
@@ -186,6 +187,12 @@ def load_config(path: str | Path) -> tuple[BenchConfig, PriorSpec]:
         raise SystemExit(f"{path}: 'tasks' must name the one target task, not {cfg.tasks}.")
     if cfg.tasks[0] in prior.tasks or len(set(prior.tasks)) != len(prior.tasks):
         raise SystemExit(f"{path}: prior tasks {prior.tasks} must be distinct and differ from the target.")
+    if prior.data_seed == cfg.data_seed:
+        logger.warning(
+            "prior data_seed %d is the target's: prior tasks of the target's layout repeat its initial "
+            "states exactly",
+            prior.data_seed,
+        )
     return cfg, prior
 
 
@@ -400,8 +407,20 @@ def by_source_of_run(run_dir: Path) -> list[dict] | None:
     ds = run_dir / "dataset"
     if not (ds / ARRAYS_NAME).exists() or not (ds / REPORT_NAME).exists():
         return None
-    sources = sources_of(RetrievalReport.load(ds).to_dict())
-    return source_accounting(RetrievalArrays.load(ds), sources, labels_of(sources))
+    report = RetrievalReport.load(ds).to_dict()
+    sources = sources_of(report)
+    out = source_accounting(RetrievalArrays.load(ds), sources, labels_of(sources))
+    for s in out:  # the report's own count per source, where it has one, must agree with the arrays
+        theirs = (report.get("retrieved_by_source") or {}).get(s["name"], {}).get("retrieved")
+        if theirs is not None and theirs != s["retrieved_frames"]:
+            logger.warning(
+                "%s: %s retrieved %d frames by the arrays, %d by the report",
+                ds,
+                s["name"],
+                s["retrieved_frames"],
+                theirs,
+            )
+    return out
 
 
 # ------------------------------------------------------------------------------------------------ running

@@ -16,15 +16,17 @@ the growing reference set never needs an index of its own and a step costs |new 
 
 A faiss distance is the true distance to some real reference, so it can only over-estimate a frame's
 distance: a frame found within r is within r. Frames whose distance lies within ``margin`` x r of r are
-recomputed exactly with :func:`lerobot_sbr.engine.search.nearest_distances` (torch, the search dtype),
-against the whole reference set the first time and against the new frames afterwards, so borderline frames
-are decided as the exact backend decides them. What an inverted-file index can still miss is a reference
+recomputed exactly in torch (the search dtype): against every expert frame and against the retrieved frames
+the index finds within r (1 + 2 margin) of them the first time, and against the new frames near them
+afterwards, so borderline frames are decided as the exact backend decides them (only references the index
+would miss are not seen). The cost is the pairs found, never a band x reference-set product. What an inverted-file index can still miss is a reference
 within r of a frame that lies in none of the lists the query scans; :meth:`FaissReferenceSearch.agreement`
 measures how often that happens on a sample. F values outside the radius are the distances faiss found
 (upper bounds), not the exact ones.
 
 Memory: the index over the imperfect frames holds one float32 copy of them (N_o x D x 4 bytes) plus 8 bytes
-of id per frame; nothing N_o x N_e is built, and every batch is at most ``CHUNK`` rows.
+of id per frame; the retrieved frames are a mask over the imperfect ones, not a copy; nothing N_o x N_e is
+built, and every batch is at most ``CHUNK`` rows.
 """
 
 from __future__ import annotations
@@ -175,13 +177,31 @@ class LatentIndex:
         Returns:
             ``(rows, distances)``: the indexed rows found and their distance (float64) to the query.
         """
+        _, rows, dist = self.within_lists(x, radius, selected)
+        return rows, dist
+
+    def within_lists(
+        self, x: np.ndarray, radius: float, selected: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`within` with the query of each result: query ``i``'s are ``rows[lims[i]:lims[i + 1]]``.
+
+        Returns:
+            ``(lims, rows, distances)``.
+        """
         selector, bitmap = None, None
         if selected is not None:
             bitmap = np.packbits(selected, bitorder="little")
             selector = self._faiss.IDSelectorBitmap(len(selected), self._faiss.swig_ptr(bitmap))
-        _, sq, rows = self.index.range_search(x, float(radius) ** 2, params=self._params(selector))
+        lims, sq, rows = self.index.range_search(x, float(radius) ** 2, params=self._params(selector))
         del bitmap
-        return rows.astype(np.int64), np.sqrt(np.maximum(sq.astype(np.float64), 0.0))
+        return lims.astype(np.int64), rows.astype(np.int64), np.sqrt(np.maximum(sq.astype(np.float64), 0.0))
+
+
+def _pair_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Distance of each row of ``a`` to the same row of ``b``, by the expansion
+    :func:`~lerobot_sbr.engine.search.nearest_distances` uses (‖b‖² - 2 a·b, then + ‖a‖²)."""
+    sq = (b * b).sum(1) - 2.0 * (a * b).sum(1) + (a * a).sum(1)
+    return sq.clamp_min_(0).sqrt_()
 
 
 class FaissReferenceSearch:
@@ -229,8 +249,7 @@ class FaissReferenceSearch:
         self.expert_index = LatentIndex(faiss, z_e, center, index_kind, nprobe, seed)
         self.imperfect_index = LatentIndex(faiss, z_o, center, index_kind, nprobe, seed)
         self.max_norm = max(self.expert_index.max_norm, self.imperfect_index.max_norm)
-        self._retrieved: list[torch.Tensor] = []
-        self._retrieved_rows: list[np.ndarray] = []
+        self._is_reference = np.zeros(len(z_o), dtype=bool)  # imperfect rows retrieved so far
         self._d = np.empty(0)
         self._exact = np.zeros(len(z_o), dtype=bool)
         self._radius = math.nan
@@ -257,22 +276,30 @@ class FaissReferenceSearch:
         for start in range(0, len(rows), CHUNK):
             q = self._queries(rows[start : start + CHUNK])
             dist = nearest_distances(q, self._z_e, *self._chunks)
-            if references == "all":
-                for block in self._retrieved:
-                    nearest_distances(q, block, *self._chunks, out=dist)
+            retrieved = np.flatnonzero(self._is_reference) if references == "all" else []
+            for lo in range(0, len(retrieved), CHUNK):
+                nearest_distances(q, self._queries(retrieved[lo : lo + CHUNK]), *self._chunks, out=dist)
             part = dist.double().cpu().numpy()
             out = part if out is None else np.concatenate([out, part])
         return np.empty(0) if out is None else out
 
-    def _exact_to_block(self, rows: np.ndarray, block: torch.Tensor, current: np.ndarray) -> np.ndarray:
-        """min(current, exact distance of ``rows`` to ``block``) as float64."""
-        out = np.empty(len(rows))
-        for start in range(0, len(rows), CHUNK):
-            part = slice(start, start + CHUNK)
-            q = self._queries(rows[part])
-            dist = torch.as_tensor(current[part], dtype=q.dtype, device=q.device).clone()
-            nearest_distances(q, block, *self._chunks, out=dist)
-            out[part] = dist.double().cpu().numpy()
+    def _exact_to_nearby(self, rows: np.ndarray, allowed: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """min(current, exact distance of each of ``rows`` to the ``allowed`` imperfect frames) as float64,
+        over the allowed frames the index finds within r (1 + 2 margin): the only ones that can bring a frame
+        of the band inside r. Costs the pairs found, not |rows| x |allowed|."""
+        out = np.array(current, dtype=np.float64)
+        reach = self._radius * (1 + 2 * self._margin)
+        for start in range(0, len(rows), RANGE_CHUNK):
+            part = rows[start : start + RANGE_CHUNK]
+            lims, found, _ = self.imperfect_index.within_lists(
+                _centred_rows(self._z_o, self._center, part), reach, allowed
+            )
+            owner = np.repeat(np.arange(len(part)), np.diff(lims))
+            best = torch.from_numpy(out[start : start + len(part)])
+            for lo in range(0, len(found), CHUNK):
+                pair = slice(lo, lo + CHUNK)
+                dist = _pair_distances(self._queries(part[owner[pair]]), self._queries(found[pair]))
+                best.scatter_reduce_(0, torch.from_numpy(owner[pair]), dist.double().cpu(), reduce="amin")
         return out
 
     # ----------------------------------------------------------------------------------------------------
@@ -343,27 +370,31 @@ class FaissReferenceSearch:
                 d_t.scatter_reduce_(0, torch.from_numpy(rows), torch.from_numpy(dist), reduce="amin")
         d[new] = 0.0
         self._exact[new] = True
-        block = self._queries(new)
-        self._retrieved.append(block)
-        self._retrieved_rows.append(np.asarray(new))
-        self._verify_band(exact_open, before, block)
+        self._is_reference[new] = True
+        new_mask = np.zeros(len(d), dtype=bool)
+        new_mask[new] = True
+        self._verify_band(exact_open, before, new_mask)
         return d.copy()
 
-    def _verify_band(self, exact_open: np.ndarray, before: np.ndarray, block: torch.Tensor | None) -> None:
+    def _verify_band(self, exact_open: np.ndarray, before: np.ndarray, new: np.ndarray | None) -> None:
         """Recomputes exactly the frames whose distance is within margin x r of r.
 
         Frames already exact before this step (``exact_open``, unreached, their old distances ``before``) are
-        only compared with the new ``block``; the others with the whole reference set.
+        only compared with the frames this step added (mask ``new``); the others with every expert and with
+        the retrieved frames near them (:meth:`_exact_to_nearby`).
         """
         d, r = self._d, self._radius
         band = (d >= r * (1 - self._margin)) & (d <= r * (1 + self._margin))
-        if block is not None and len(exact_open):
+        if new is not None and len(exact_open):
             keep = band[exact_open]
             rows = exact_open[keep]
-            d[rows] = self._exact_to_block(rows, block, before[keep])
+            d[rows] = self._exact_to_nearby(rows, new, before[keep])
             band[rows] = False
         full = np.flatnonzero(band & ~self._exact)
-        d[full] = self.exact_distances(full, "all")
+        to_experts = self.exact_distances(full, "experts")
+        d[full] = (
+            self._exact_to_nearby(full, self._is_reference, to_experts) if new is not None else to_experts
+        )
         self._exact[full] = True
         # A frame farther than the band may have an unseen reference nearer than its exact value.
         self._exact &= d <= r * (1 + self._margin)

@@ -25,7 +25,7 @@ from conftest import (
 
 from lerobot_sbr.sim.toy_reach import LABELS_FILE, TASK
 
-SBR_KEYS = ("sbr.weight", "sbr.step", "sbr.source_episode", "sbr.source_frame")
+SBR_KEYS = ("sbr.weight", "sbr.step", "sbr.source_episode", "sbr.source_frame", "sbr.source_dataset")
 PLAIN_KEYS = ("observation.state", "observation.environment_state", "action", "next.success")
 CAMERA = "observation.images.top"
 
@@ -100,7 +100,7 @@ def test_output_has_every_source_feature_and_the_sbr_columns(main_out, main_src)
     assert out_features[CAMERA]["dtype"] == "video"
     assert CAMERA in main_out.meta.video_keys
     assert out_features["sbr.weight"]["dtype"] == "float32"
-    for key in ("sbr.step", "sbr.source_episode", "sbr.source_frame"):
+    for key in SBR_KEYS[1:]:
         assert out_features[key]["dtype"] == "int64"
     assert set(out_features) == set(src_features) | set(SBR_KEYS)
 
