@@ -19,8 +19,9 @@ distance: a frame found within r is within r. Frames whose distance lies within 
 recomputed exactly in torch (the search dtype): against every expert frame and against the retrieved frames
 the index finds within r (1 + 2 margin) of them the first time, and against the new frames near them
 afterwards, so borderline frames are decided as the exact backend decides them (only references the index
-would miss are not seen). The cost is the pairs found, never a band x reference-set product. What an inverted-file index can still miss is a reference
-within r of a frame that lies in none of the lists the query scans; :meth:`FaissReferenceSearch.agreement`
+would miss are not seen). The cost is the pairs found, never a band x reference-set product. What an
+inverted-file index can still miss is a reference within r of a frame that lies in none of the lists the
+query scans; :meth:`FaissReferenceSearch.agreement`
 measures how often that happens on a sample. F values outside the radius are the distances faiss found
 (upper bounds), not the exact ones.
 
