@@ -13,7 +13,7 @@ Two label-free criteria turn the data into a δ:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -181,7 +181,7 @@ def choose_by_holdout(
         states: (expert, imperfect) standardised states the action regression reads.
         actions: (expert, imperfect) standardised actions.
         episodes: (expert, imperfect) episode index of every frame.
-        search: K, γ and the mode of the search; its δ is replaced by each candidate.
+        search: The search settings (K, γ, mode, backend...); its δ is replaced by each candidate.
         config: The candidates, the held-out share and the ridge penalty.
     """
     held = np.isin(episodes[0], _holdout_episodes(episodes[0], config))
@@ -189,10 +189,7 @@ def choose_by_holdout(
     scores: dict[float, float] = {}
     counts: dict[str, int] = {}
     for delta in config.candidates:
-        cfg = SearchConfig(
-            delta=delta, k=search.k, gamma=search.gamma, mode=search.mode, device=search.device
-        )
-        result = backward_search(latents[0][train], latents[1], episodes[1], cfg)
+        result = backward_search(latents[0][train], latents[1], episodes[1], replace(search, delta=delta))
         keep = result.retrieved
         x = np.concatenate([states[0][train], states[1][keep]])
         y = np.concatenate([actions[0][train], actions[1][keep]])

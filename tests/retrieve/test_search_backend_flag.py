@@ -35,3 +35,21 @@ def test_faiss_backend_retrieves_what_exact_does(cli, fast_args, toy_plain, tmp_
     assert search["agreement_with_exact"]["expert_agreement"] == 1.0
     np.testing.assert_array_equal(exact["step"], approx["step"])
     np.testing.assert_allclose(exact["radius"], approx["radius"], rtol=1e-5)
+
+
+def test_delta_auto_searches_with_the_chosen_backend(cli, fast_args, toy_plain, monkeypatch):
+    from lerobot_sbr.engine import delta_selection
+
+    backends = []
+    search = delta_selection.backward_search
+
+    def recording(expert, imperfect, episodes, config):
+        backends.append(config.backend)
+        return search(expert, imperfect, episodes, config)
+
+    monkeypatch.setattr(delta_selection, "backward_search", recording)
+    args = ["--expert-episodes", "0-2", "--delta", "auto", "--search-backend", "faiss", "--dry-run"]
+    result = cli(["retrieve", *toy_plain.args(), *args, *fast_args])
+    assert result.rc == 0, result.err
+    assert "--delta auto (holdout" in result.out
+    assert backends and set(backends) == {"faiss"}
