@@ -367,16 +367,25 @@ def run_dir_of(work: Path, task: str, method: str, seed: int, n_expert: int) -> 
     return work / "runs" / f"{task}_e{n_expert}" / method / f"seed{seed}"
 
 
-def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) -> dict:
+def prepared_run(work: Path, task: str, method: str, seed: int, n_expert: int, rerun: bool):
+    """The run's folder and its cached result (None when it must run; the folder is then new or emptied)."""
     run_dir = run_dir_of(work, task, method, seed, n_expert)
     result_file = run_dir / "result.json"
     if result_file.exists() and not rerun:
-        return json.loads(result_file.read_text())
+        return run_dir, json.loads(result_file.read_text())
     if rerun and run_dir.exists():
         import shutil
 
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir, None
+
+
+def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) -> dict:
+    run_dir, cached = prepared_run(work, task, method, seed, n_expert, rerun)
+    if cached is not None:
+        return cached
+    result_file = run_dir / "result.json"
     labels = json.loads((src_root / LABELS_FILE).read_text())
     result: dict = {"task": task, "method": method, "seed": seed, "n_expert": n_expert}
     n_total = len(labels["episodes"])

@@ -70,6 +70,7 @@ from benchmarks.policy_benchmark import (  # noqa: E402
     make_data,
     mean_se,
     per_seed_means,
+    prepared_run,
     repo_id,
     retrieve,
     run_dir_of,
@@ -427,15 +428,10 @@ def by_source_of_run(run_dir: Path) -> list[dict] | None:
 def run_prior_one(cfg: BenchConfig, seed: int, target: Dataset, work: Path, rerun: bool) -> dict:
     """One ``sbr_prior`` run: policy_benchmark's ``retrieve``, ``train`` and ``evaluate``, with the
     by-source accounting in place of ``run_one``'s precision against the target's labels alone."""
-    run_dir = run_dir_of(work, target.task, PRIOR_METHOD, seed, cfg.n_expert)
+    run_dir, cached = prepared_run(work, target.task, PRIOR_METHOD, seed, cfg.n_expert, rerun)
+    if cached is not None:
+        return cached
     result_file = run_dir / "result.json"
-    if result_file.exists() and not rerun:
-        return json.loads(result_file.read_text())
-    if rerun and run_dir.exists():
-        import shutil
-
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     result: dict = {"task": target.task, "method": PRIOR_METHOD, "seed": seed, "n_expert": cfg.n_expert}
     ds_root, ds_repo, result["retrieve_s"] = retrieve(
         cfg, PRIOR_METHOD, target.root, target.repo_id, cfg.n_expert, seed, run_dir
