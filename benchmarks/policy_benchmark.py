@@ -199,6 +199,7 @@ class BenchConfig:
     n_expert: int = 20
     n_imperfect: int = 100
     data_seed: int = 0
+    mix: list[str] | None = None  # make-dataset --mix (imperfect kinds); None: the generator's default
     image_size: int = 0  # 0: state only; > 0: cameras (the GPU variant)
     cameras: list[str] | None = None
     image_features: str = "none"  # retrieve --image-features (scratch / r3m18 for the image variant)
@@ -272,10 +273,13 @@ def repo_id(task: str, n_expert: int) -> str:
 
 
 def make_data(cfg: BenchConfig, task: str, work: Path, generate: bool = True) -> tuple[Path, float]:
-    root = work / "data" / f"{task}_e{cfg.n_expert}_i{cfg.n_imperfect}_s{cfg.data_seed}"
+    mix = f"_m{'-'.join(cfg.mix)}" if cfg.mix else ""
+    root = work / "data" / f"{task}_e{cfg.n_expert}_i{cfg.n_imperfect}_s{cfg.data_seed}{mix}"
     if not generate or (root / LABELS_FILE).exists():
         return root, 0.0
     cmd = [str(BIN / "lerobot-sbr"), "make-dataset", "metaworld", "--task", task]
+    if cfg.mix:
+        cmd += ["--mix", ",".join(cfg.mix)]
     cmd += ["--n-expert", str(cfg.n_expert), "--n-imperfect", str(cfg.n_imperfect)]
     cmd += ["--image-size", str(cfg.image_size), "--out", str(root), "--seed", str(cfg.data_seed), "--force"]
     cmd += ["--repo-id", repo_id(task, cfg.n_expert)]

@@ -101,6 +101,28 @@ def test_ivf_index_is_used_above_the_flat_limit(monkeypatch):
     assert jaccard(approx.retrieved, exact.retrieved) >= 0.99
 
 
+def test_borderline_frames_get_their_exact_distance_to_the_grown_reference_set():
+    z_e, z_o, ep = random_walks(5)
+    center = torch.zeros(z_e.shape[1])
+    search = faiss_search.FaissReferenceSearch(
+        torch.from_numpy(z_e), torch.from_numpy(z_o), center, margin=0.05
+    )
+    d0 = search.expert_distances()
+    radius = float(np.quantile(d0, 0.2))
+    search.start(radius)
+    d = search.add_references(np.flatnonzero(d0 < radius * 0.5)[:200])
+    d = search.add_references(np.flatnonzero((d < radius) & (d > 0))[:200])
+    references = np.concatenate([z_e, z_o[search._is_reference]]).astype(np.float64)
+    rows = np.flatnonzero(d > 0)
+    brute = np.sqrt(((z_o[rows, None, :].astype(np.float64) - references[None]) ** 2).sum(-1)).min(1)
+    assert (d[rows] >= brute * (1 - 1e-4)).all()  # faiss distances are to real references: upper bounds
+    border = np.abs(brute - radius) <= 0.02 * radius
+    assert border.sum() > 20
+    np.testing.assert_array_equal(d[rows][border] < radius, brute[border] < radius)  # decided as exact does
+    unreached = border & (d[rows] >= radius)  # their distance decides whether a later step reaches them
+    np.testing.assert_allclose(d[rows][unreached], brute[unreached], rtol=1e-4)
+
+
 def test_auto_nlist():
     assert faiss_search.auto_nlist(50_000) == 1024
     assert faiss_search.auto_nlist(1_000_000) == 4096
