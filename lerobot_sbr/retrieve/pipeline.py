@@ -614,7 +614,7 @@ def handle_output_episodes(
         ``source_episode`` say which dataset and episode it comes from).
     """
     _check_retrieved(result, opts)
-    factor = _agreement_factors(pool, result, opts)
+    _apply_action_agreement(pool, result, opts)
     names = pool.source_names
     experts = pool.experts
     episodes = []
@@ -642,11 +642,11 @@ def handle_output_episodes(
             padded_frames - sum(seg.length for seg in segments),
             len(segments),
         )
-    factor_by_frame = _per_episode_frames(episode, frame, factor, pool.numbered_lengths())
+    weight_by_frame = _per_episode_frames(episode, frame, result.weight, pool.numbered_lengths())
     by_source = []
     for seg in segments:
-        _, steps, weights = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
-        weights = weights * factor_by_frame[seg.source_episode][seg.start : seg.end + 1]
+        _, steps, _ = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
+        weights = np.where(steps >= 0, weight_by_frame[seg.source_episode][seg.start : seg.end + 1], 0.0)
         source, ep = pool.split_episode(seg.source_episode)
         episodes.append(
             OutputEpisode(
@@ -677,12 +677,13 @@ def _per_episode_frames(
     return out
 
 
-def _agreement_factors(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> np.ndarray:
-    """Per imperfect row, the factor its weight is multiplied by: the action agreement with the experts
-    (``--action-agreement``), else 1. ``result.weight`` gets it too (what ``inspect`` shows)."""
+def _apply_action_agreement(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> None:
+    """With ``--action-agreement``, multiplies ``result.weight`` (the one source of the retrieved frames'
+    weights: the output's ``sbr.weight`` and what ``inspect`` shows) by each frame's action agreement with
+    the experts."""
     rows = pool.imperfect_rows
     if not opts.action_agreement:
-        return np.ones(len(rows), np.float32)
+        return
     states, actions = pool.standardized
     e = pool.expert_rows
     factor = action_agreement(states[e], actions[e], states[rows], actions[rows])
@@ -693,7 +694,6 @@ def _agreement_factors(pool: Pool, result: SearchResult, opts: RetrieveOptions) 
         100 * float(kept.mean()) if len(kept) else 0.0,
         float(np.median(kept)) if len(kept) else 0.0,
     )
-    return factor
 
 
 def _add_output_to_report(
