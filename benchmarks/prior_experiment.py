@@ -82,10 +82,9 @@ from benchmarks.policy_benchmark import (  # noqa: E402
 )
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME  # noqa: E402
 from lerobot_sbr.datasets.retrieval_output import (  # noqa: E402
-    EXPERT_SOURCE,
-    MAIN_SOURCE,
     RetrievalArrays,
     RetrievalReport,
+    source_entries,
 )
 from lerobot_sbr.errors import SBRError  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import LABELS_FILE, read_labels  # noqa: E402
@@ -114,6 +113,8 @@ class PriorSpec:
         n_imperfect: Imperfect episodes per prior dataset (the default noisy mix of the generator).
         data_seed: ``make-dataset --seed`` of the prior datasets; another than the target's, whose initial
             states a task of the same layout (reach-v3) would otherwise repeat exactly.
+        sweep_deltas: δ values (or ``auto``) of the retrieval-only sweep with the prior (training seed 0,
+            no policy trained): how much each source gives at each δ.
     """
 
     tasks: list[str] = field(
@@ -128,6 +129,7 @@ class PriorSpec:
     n_expert: int = 10
     n_imperfect: int = 40
     data_seed: int = 1  # not the target's: the same seed would repeat its initial states (see prior.json)
+    sweep_deltas: list = field(default_factory=lambda: [0.8, 0.9, 0.95, 0.98, "auto"])
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,52 @@ def register_prior_method(priors: list[Dataset]) -> None:
     register_method(PRIOR_METHOD, flags, f"SBR + prior ({len(priors)} tasks)")
 
 
+def sweep_run_dir(work: Path, target: Dataset, n_expert: int, delta) -> Path:
+    """The folder of the sweep's retrieval at ``delta``."""
+    return work / "runs" / f"{target.task}_e{n_expert}" / f"prior_sweep_d{delta}" / "seed0"
+
+
+def retrieval_sweep(
+    cfg: BenchConfig, prior: PriorSpec, target: Dataset, priors: list[Dataset], work: Path, run: bool
+) -> list[dict]:
+    """Retrieval with the prior at each of ``prior.sweep_deltas`` (seed 0, no training): per δ, the by-source
+    accounting (runs are cached; with ``run`` False only the finished ones are read)."""
+    rows = []
+    for delta in prior.sweep_deltas:
+        run_dir = sweep_run_dir(work, target, cfg.n_expert, delta)
+        if run and not (run_dir / "dataset" / REPORT_NAME).exists():
+            name = f"{PRIOR_METHOD}_d{delta}"
+            register_method(name, ["--encoder", "world_model", *prior_flags(priors), "--delta", str(delta)])
+            run_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                retrieve(cfg, name, target.root, target.repo_id, cfg.n_expert, 0, run_dir)
+            except RuntimeError as e:
+                logger.warning("sweep δ=%s: retrieval failed: %s", delta, str(e).splitlines()[0])
+        by_source = by_source_of_run(run_dir)
+        if by_source is not None:
+            report = RetrievalReport.load(run_dir / "dataset")
+            rows.append({"delta": delta, "chosen": report.parameters["delta"], "by_source": by_source})
+    return rows
+
+
+def sweep_table(rows: list[dict]) -> list[str]:
+    """One row per δ of the sweep and source with retrieved frames (and the target's row always)."""
+    header = ["δ", "source", "task", "retrieved", "share", "precision", "retrieved per kind"]
+    lines = [markdown_row(header), markdown_rule(len(header))]
+    for row in rows:
+        delta = f"auto (chose {row['chosen']})" if row["delta"] == "auto" else str(row["delta"])
+        for s in row["by_source"]:
+            if s["retrieved_frames"] == 0 and s["index"] != 0:
+                continue
+            cells = [delta, f"{s['index']} {s['name']}", str(s["task"]), str(s["retrieved_frames"])]
+            cells += [_fmt_frac(s["share"]), _fmt_frac(s["precision"]), str(s.get("retrieved_per_kind", "–"))]
+            lines.append(markdown_row(cells))
+        silent = [s["name"] for s in row["by_source"] if s["retrieved_frames"] == 0 and s["index"] != 0]
+        if silent:
+            lines.append(markdown_row([delta, ", ".join(silent), "–", "0", "–", "–", "–"]))
+    return lines
+
+
 def feature_mismatches(target_root: Path, other_roots: list[Path]) -> list[str]:
     """What differs between the ``features`` of ``meta/info.json`` of the target and each other dataset.
 
@@ -373,22 +421,6 @@ def source_accounting(
     return out
 
 
-def sources_of(report: Mapping) -> list[dict]:
-    """The report's ``sources`` list; for a report without one (no prior), the main and expert sources."""
-    if report.get("sources"):
-        return list(report["sources"])
-    src = report.get("source", {})
-    out = [{"index": MAIN_SOURCE, "name": "main", "role": "main", **_where(src)}]
-    if report.get("expert_source"):
-        expert = _where(report["expert_source"])
-        out.append({"index": EXPERT_SOURCE, "name": "expert", "role": "expert", **expert})
-    return out
-
-
-def _where(src: Mapping) -> dict:
-    return {"repo_id": src.get("repo_id"), "root": src.get("root")}
-
-
 def labels_of(sources: list[dict]) -> dict[int, dict | None]:
     """Generator labels per source index (read from each source's root; None where there are none)."""
     out: dict[int, dict | None] = {}
@@ -409,7 +441,7 @@ def by_source_of_run(run_dir: Path) -> list[dict] | None:
     if not (ds / ARRAYS_NAME).exists() or not (ds / REPORT_NAME).exists():
         return None
     report = RetrievalReport.load(ds).to_dict()
-    sources = sources_of(report)
+    sources = source_entries(report)
     out = source_accounting(RetrievalArrays.load(ds), sources, labels_of(sources))
     for s in out:  # the report's own count per source, where it has one, must agree with the arrays
         theirs = (report.get("retrieved_by_source") or {}).get(s["name"], {}).get("retrieved")
@@ -618,9 +650,15 @@ def data_table(rows: list[dict]) -> list[str]:
 
 
 def report_lines(
-    cfg: BenchConfig, prior: PriorSpec, data: list[dict], results: list[dict], command: str, notes: list[str]
+    cfg: BenchConfig,
+    prior: PriorSpec,
+    data: list[dict],
+    results: list[dict],
+    command: str,
+    notes: list[str],
+    sweep: list[dict] = (),
 ) -> list[str]:
-    """The markdown report."""
+    """The markdown report (``sweep``: the rows of :func:`retrieval_sweep`)."""
     methods = [m for m in cfg.methods if any(r["method"] == m for r in results)]
     seeds = sorted({r["seed"] for r in results})
     lines = [
@@ -663,6 +701,13 @@ def report_lines(
         "",
         *source_detail_table(results, methods),
         "",
+        "## Retrieval with the prior at other δ (training seed 0, retrieval only, no policy)",
+        "",
+        "What each source gives as δ changes (`auto`: `--delta auto`, the label-free holdout criterion); the "
+        "priors that gave nothing are listed on one line per δ.",
+        "",
+        *(sweep_table(list(sweep)) if sweep else ["Not run."]),
+        "",
         "## Time per run (seconds, wall, this machine)",
         "",
         *timing_table(results),
@@ -682,16 +727,17 @@ def write_report(
     command: str,
     notes: list[str],
     echo: bool = False,
+    sweep: list[dict] = (),
 ) -> Path:
     """Writes ``<name>.md`` and ``<name>.json`` (raw results) into ``results_dir``; returns the .md path."""
     results_dir.mkdir(parents=True, exist_ok=True)
     v = versions()
-    lines = report_lines(cfg, prior, data, results, command, notes)
+    lines = report_lines(cfg, prior, data, results, command, notes, sweep)
     lines += ["## Versions", "", "```", json.dumps(v, indent=2), "```", ""]
     md = results_dir / f"{cfg.name}.md"
     md.write_text("\n".join(lines))
     raw = {"config": cfg.__dict__, "prior": asdict(prior), "command": command, "versions": v}
-    raw |= {"data": data, "results": results}
+    raw |= {"data": data, "results": results, "sweep": list(sweep)}
     md.with_suffix(".json").write_text(json.dumps(raw, indent=2, default=str))
     if echo:
         print("\n".join(lines))
@@ -781,9 +827,9 @@ def main(argv: list[str] | None = None) -> int:
     target = datasets[0]
     results_dir, notes = Path(args.results_dir), list(args.note)
 
-    def report(results: list[dict], echo: bool = False) -> None:
+    def report(results: list[dict], echo: bool = False, sweep: list[dict] = ()) -> None:
         results = [with_sources(r, work) for r in results]
-        write_report(cfg, prior, data, results, results_dir, command, notes, echo)
+        write_report(cfg, prior, data, results, results_dir, command, notes, echo, sweep)
 
     if args.report_only:
         results, failures = finished_results(cfg, target, work), []
@@ -791,9 +837,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         run = lambda method, seed: run_method(cfg, method, seed, target, work, args.rerun)  # noqa: E731
         results, failures = run_all(job_list(cfg), run, cfg.jobs, report)
+    priors = [d for d in datasets if d.role == "prior"]
+    sweep = retrieval_sweep(cfg, prior, target, priors, work, run=not args.report_only)
     notes.append(f"Wall time of this invocation: {time.time() - t0:.0f} s.")
     notes += [f"Failed run: {f.splitlines()[0]}" for f in failures]
-    report(results, echo=True)
+    report(results, echo=True, sweep=sweep)
     if failures:
         raise SystemExit(f"{len(failures)} run(s) failed; the report holds the others. First: {failures[0]}")
     return 0

@@ -100,16 +100,6 @@ def test_source_accounting_without_labels_and_without_retrieval():
     assert all(s["retrieved_frames"] == 0 and math.isnan(s["share"]) for s in out)
 
 
-def test_sources_of_a_report_with_and_without_priors():
-    assert pe.sources_of({"sources": _sources()}) == _sources()
-    old = {"source": {"repo_id": "r/main", "root": "/m"}, "expert_source": None}
-    assert pe.sources_of(old) == [
-        {"index": 0, "name": "main", "role": "main", "repo_id": "r/main", "root": "/m"}
-    ]
-    with_expert = old | {"expert_source": {"repo_id": "r/e", "root": "/e"}}
-    assert [s["role"] for s in pe.sources_of(with_expert)] == ["main", "expert"]
-
-
 def test_labels_of_reads_each_root_and_tolerates_missing_labels(tmp_path):
     root = tmp_path / "ds"
     (root / "meta").mkdir(parents=True)
@@ -230,6 +220,18 @@ def test_source_tables_render():
     assert "| 0 | 1 p1 | push-v3 | 5 | 3 | 0.50 | 2 | 0.67 | 0.500 | {'expert': 1, 'recovery': 2} |" in (
         "\n".join(detail)
     )
+
+
+def test_sweep_table_lists_what_each_source_gave_per_delta():
+    by_source = pe.source_accounting(_arrays(), _sources(), _all_labels())
+    rows = [
+        {"delta": 0.9, "chosen": 0.9, "by_source": by_source},
+        {"delta": "auto", "chosen": 0.95, "by_source": by_source},
+    ]
+    table = "\n".join(pe.sweep_table(rows))
+    assert "| 0.9 | 1 p1 | push-v3 | 3 | 0.50 | 0.67 |" in table
+    assert "| auto (chose 0.95) | 0 main | pick-place-v3 | 3 |" in table
+    assert "| 0.9 | p2 | – | 0 |" in table  # a prior that gave nothing: one line naming it
 
 
 def test_run_all_keeps_job_order_and_records_failures():

@@ -98,3 +98,26 @@ def test_arrays_of_older_versions_and_damaged_files(tmp_path):
     (tmp_path / ARRAYS_NAME).write_bytes(bytes(data[: len(data) // 2]))
     with pytest.raises(SBRError, match="damaged"):
         RetrievalArrays.load(tmp_path)
+
+
+def test_source_entries_of_reports_with_and_without_priors():
+    from lerobot_sbr.datasets.retrieval_output import segments_of, source_entries
+
+    sources = [
+        {"index": 0, "name": "main", "role": "main", "repo_id": "r/main", "root": "/m"},
+        {"index": 1, "name": "p1", "role": "prior", "repo_id": "r/p", "root": "/p"},
+    ]
+    assert source_entries({"sources": sources}) == sources
+    old = {"source": {"repo_id": "r/main", "root": "/m"}, "expert_source": None}
+    assert source_entries(old) == [
+        {"index": 0, "name": "main", "role": "main", "repo_id": "r/main", "root": "/m"}
+    ]
+    with_expert = old | {"expert_source": {"repo_id": "r/e", "root": "/e"}}
+    assert [(s["index"], s["role"]) for s in source_entries(with_expert)] == [(0, "main"), (1, "expert")]
+    segments = [
+        {"source_episode": 3, "start": 5},
+        {"source": 1, "source_episode": 3, "start": 0},
+        {"source": 0, "source_episode": 3, "start": 1},
+    ]
+    assert [s["start"] for s in segments_of({"segments": segments}, 3)] == [1, 5]  # no "source": the main one
+    assert [s["start"] for s in segments_of({"segments": segments}, 3, source=1)] == [0]
