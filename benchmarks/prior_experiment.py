@@ -249,8 +249,17 @@ def generate(cfg: BenchConfig, prior: PriorSpec, work: Path, jobs: int) -> dict[
 
 
 def prior_flags(priors: list[Dataset]) -> list[str]:
-    """``--prior-repo-id R1 .. --prior-root P1 ..``: the prior datasets' repo ids and roots, same order."""
-    return ["--prior-repo-id", *(d.repo_id for d in priors), "--prior-root", *(str(d.root) for d in priors)]
+    """``--prior-repo-id R1 .. --prior-root P1 .. --prior-tasks all``: the prior datasets' repo ids and roots,
+    same order, every episode used (they are other tasks, which the default ``--prior-tasks same`` leaves
+    out; the runs before that flag existed used every episode too)."""
+    return [
+        "--prior-repo-id",
+        *(d.repo_id for d in priors),
+        "--prior-root",
+        *(str(d.root) for d in priors),
+        "--prior-tasks",
+        "all",
+    ]
 
 
 def register_prior_method(priors: list[Dataset]) -> None:

@@ -386,10 +386,11 @@ def _open_source(output: RetrievalOutput, entry: dict, override: str | None):
     rows = np.asarray(output.arrays["source"]) == int(entry["index"])
     episode = np.asarray(output.arrays["episode_index"])[rows]
     frame = np.asarray(output.arrays["frame_index"])[rows]
-    if (
-        len(episode) != len(data.episode_index)
-        or not np.array_equal(episode, data.episode_index)
-        or not np.array_equal(frame, data.frame_index)
+    used = np.isin(data.episode_index, np.unique(episode)) if entry["role"] == PRIOR_ROLE else slice(None)
+    if (  # a prior's rows are those of the episodes --prior-tasks kept
+        len(episode) != len(data.episode_index[used])
+        or not np.array_equal(episode, data.episode_index[used])
+        or not np.array_equal(frame, data.frame_index[used])
     ):
         raise SBRError(
             f"The {what} at {root} no longer matches this retrieval: it has {len(data.episode_index)} "

@@ -136,6 +136,15 @@ class RetrieveOptions:
     prior_root: list[str] | None = _option(
         None, Flag("--prior-root", PRIORS, "Local folders of --prior-repo-id, one per repo id, same order.")
     )
+    prior_tasks: list[str] = _option(
+        flag=Flag(
+            "--prior-tasks",
+            PRIORS,
+            "Which prior episodes to retrieve from: 'same' (those with one of the expert episodes' tasks; "
+            "other tasks hurt on our benchmark, see README), 'all', or task strings. Default same.",
+        ),
+        factory=lambda: ["same"],
+    )
     camera_map: list[str] | None = _option(
         None,
         Flag(
@@ -437,6 +446,10 @@ class RetrieveOptions:
                     "source or expert dataset itself; each prior must be another dataset."
                 )
             seen.add(identity)
+        if len(self.prior_tasks) > 1 and {"same", "all"} & set(self.prior_tasks):
+            raise SBRError(
+                f"--prior-tasks {' '.join(self.prior_tasks)}: give 'same', 'all' or task strings, not a mix."
+            )
         parse_name_map(self.camera_map, "--camera-map")
         parse_name_map(self.joint_map, "--joint-map")
 

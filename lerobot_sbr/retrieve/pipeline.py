@@ -105,6 +105,8 @@ class Pool:
         cameras: Camera keys used.
         camera_stats: Feature-cache hits and misses and decode/encode seconds, summed over the sources.
         priors: The sources that are priors.
+        prior_episodes: The episodes of each prior that ``--prior-tasks`` keeps (the pool holds only their
+            rows; every one is imperfect).
     """
 
     sources: list[SourceData]
@@ -121,6 +123,7 @@ class Pool:
     cameras: list[str]
     camera_stats: dict
     priors: list[int] = field(default_factory=list)
+    prior_episodes: dict[int, list[int]] = field(default_factory=dict)
 
     @property
     def main(self) -> SourceData:
@@ -146,7 +149,7 @@ class Pool:
     def imperfect_rows(self) -> np.ndarray:
         """Indices of the rows of the imperfect episodes: the main source's and every prior's."""
         main = (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
-        return np.flatnonzero(main | np.isin(self.source, self.priors))
+        return np.flatnonzero(main | np.isin(self.source, self.priors))  # the pool holds kept priors only
 
     @property
     def source_names(self) -> list[str]:
@@ -361,29 +364,38 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
             main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
         )
         imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
+    expert_source = EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE
     priors = list(range(len(sources) - len(opts.prior_repo_id or []), len(sources)))
-    if not imperfect_episodes and not priors:
+    tasks = {t for ep in expert_episodes for t in sources[expert_source].episode_tasks.get(ep, [])}
+    used = [None] * (len(sources) - len(priors)) + [
+        prior_episodes(sources[i], opts.prior_tasks, tasks, f"p{n + 1}") for n, i in enumerate(priors)
+    ]
+    if not imperfect_episodes and not any(used[i] for i in priors):
         raise SBRError(
             f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
             "from. Select fewer expert episodes, add imperfect ones, or retrieve from other datasets "
-            "with --prior-repo-id."
+            "with --prior-repo-id (episodes of other tasks need --prior-tasks all)."
         )
-    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image)
+    rows = [None if u is None else np.isin(s.episode_index, u) for s, u in zip(sources, used, strict=True)]
+    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image, rows)
     pool = Pool(
         sources=sources,
-        expert_source=EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE,
+        expert_source=expert_source,
         expert_episodes=list(expert_episodes),
         imperfect_episodes=imperfect_episodes,
-        source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)]),
-        episode_index=_rows([s.episode_index for s in sources]),
-        frame_index=_rows([s.frame_index for s in sources]),
-        states=_rows([s.states for s in sources]),
-        actions=_rows([s.actions for s in sources]),
+        source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)], rows),
+        episode_index=_rows([s.episode_index for s in sources], rows),
+        frame_index=_rows([s.frame_index for s in sources], rows),
+        states=_rows(
+            [s.states if r is None or r.any() else None for s, r in zip(sources, rows, strict=True)], rows
+        ),
+        actions=_rows([s.actions for s in sources], rows),
         images=images,
         image_kind=kind,
         cameras=cameras,
         camera_stats=stats,
         priors=priors,
+        prior_episodes={i: used[i] for i in priors},
     )
     logger.debug(
         "Pool: %d rows from %d dataset(s), %d expert, %d imperfect; cameras %s (%s)",
@@ -397,32 +409,59 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
     return pool
 
 
-def _rows(arrays: list[np.ndarray]) -> np.ndarray:
-    """The arrays of each source, one after the other (the array itself for one source: no copy)."""
-    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+def _rows(arrays: list[np.ndarray | None], rows: list[np.ndarray | None] | None = None) -> np.ndarray:
+    """The arrays of each source, one after the other, each cut to its ``rows`` (a mask; None: every row);
+    a source that keeps no row is left out (its array may be None). One whole source: no copy."""
+    rows = rows or [None] * len(arrays)
+    parts = [a if r is None else a[r] for a, r in zip(arrays, rows, strict=True) if r is None or r.any()]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def prior_episodes(source: SourceData, rule: list[str], expert_tasks: set[str], name: str) -> list[int]:
+    """The episodes of a prior that ``--prior-tasks`` keeps: ``same`` (the default) those with one of the
+    expert episodes' tasks, ``all`` every one, else those with one of the given task strings."""
+    if rule == ["all"]:
+        return list(source.episodes)
+    wanted = expert_tasks if rule == ["same"] else set(rule)
+    kept = [ep for ep in source.episodes if wanted & set(source.episode_tasks.get(ep, []))]
+    if len(kept) < len(source.episodes):
+        logger.info(
+            "Prior %s (%s): %d of its %d episodes have the task(s) %s (--prior-tasks %s)%s",
+            name,
+            source.dataset.repo_id,
+            len(kept),
+            len(source.episodes),
+            sorted(wanted)[:3],
+            " ".join(rule),
+            "; retrieve from the others with --prior-tasks all" if rule == ["same"] else "",
+        )
+    return kept
 
 
 def _add_camera_blocks(
-    sources: list[SourceData], options: ImageFeatureOptions
+    sources: list[SourceData], options: ImageFeatureOptions, rows: list[np.ndarray | None]
 ) -> tuple[str, list[str], dict, np.ndarray | None]:
     """Computes each source's camera features and adds them to its state blocks; ``scratch`` frames stay
-    beside the states instead, for the world model's conv encoder.
+    beside the states instead, for the world model's conv encoder. A source that keeps no row (``rows``, as
+    for :func:`_rows`) is not decoded.
 
     Returns:
         The kind, the camera keys, the cache statistics summed over the sources, and the scratch frames
-        of every row, (N, cameras, 3, s, s), or None.
+        of every kept row, (N, cameras, 3, s, s), or None.
     """
-    features = [camera_features(source, options) for source in sources]
+    active = [r is None or bool(r.any()) for r in rows]
+    features = [camera_features(s, options) if a else None for s, a in zip(sources, active, strict=True)]
     stats: dict = {}
-    for f in features:
+    for f in filter(None, features):
         for key, value in f.stats.items():
             stats[key] = stats.get(key, 0) + value
     kind, keys = features[0].kind, list(features[0].blocks)  # every source's blocks in the main's order
     if kind == "scratch":
-        images = _rows([np.stack([f.blocks[k] for k in keys], axis=1) for f in features])
-        return kind, keys, stats, images
+        frames = [None if f is None else np.stack([f.blocks[k] for k in keys], axis=1) for f in features]
+        return kind, keys, stats, _rows(frames, rows)
     for source, f in zip(sources, features, strict=True):
-        source.blocks.extend((k, f.blocks[k]) for k in keys)
+        if f is not None:
+            source.blocks.extend((k, f.blocks[k]) for k in keys)
     return kind, keys, stats, None
 
 
@@ -550,6 +589,9 @@ def _source_entries(pool: Pool, opts: RetrieveOptions) -> list[dict]:
         entry["num_frames"] = int(len(source.episode_index))
         if source.key_map:
             entry["camera_map"] = dict(source.key_map)
+        if i in pool.priors:
+            entry["episodes_used"] = len(pool.prior_episodes[i])
+            entry["prior_tasks"] = list(opts.prior_tasks)
         entries.append(entry)
     return entries
 

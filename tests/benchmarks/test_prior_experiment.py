@@ -170,7 +170,8 @@ def test_prior_method_flags_and_paths(tmp_path):
     assert flags[:2] == ["--encoder", "world_model"]
     i, j = flags.index("--prior-repo-id"), flags.index("--prior-root")
     assert flags[i + 1 : j] == [d.repo_id for d in datasets[1:]]
-    assert flags[j + 1 :] == [str(d.root) for d in datasets[1:]]
+    assert flags[j + 1 : -2] == [str(d.root) for d in datasets[1:]]
+    assert flags[-2:] == ["--prior-tasks", "all"]  # other tasks: the default --prior-tasks same drops them
     pe.check_methods(["bc_exp", "sbr_world_model", "sbr_prior"])
     with pytest.raises(SystemExit, match="Unknown methods"):
         pe.check_methods(["nope"])

@@ -12,15 +12,18 @@ from conftest import FAST_ARGS, Toy, tree_hashes, write_dataset
 from train_cli import lerobot_train, model_dir, output
 
 from lerobot_sbr.constants import SOURCE_DATASET_KEY, SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY, STEP_KEY
-from lerobot_sbr.sim.toy_reach import ToyReachConfig, episode_arrays, generate_episode, toy_features
+from lerobot_sbr.sim.toy_reach import TASK, ToyReachConfig, episode_arrays, generate_episode, toy_features
 
 CAMERA = "observation.images.top"
 KINDS = ["noisy", "random", "recovery", "wrong_goal", "expert", "failed_grasp"]
 
 
-def _toy_dataset(root: Path, repo_id: str, seed: int, rename: dict[str, str] | None = None, **names) -> Toy:
-    """Six toy-reach episodes of 30 frames with the 32x32 camera; ``rename`` renames features (a camera
-    under another key), ``names`` replaces per-dimension names (``observation__state=[...]``)."""
+def _toy_dataset(
+    root: Path, repo_id: str, seed: int, rename: dict[str, str] | None = None, tasks=None, **names
+) -> Toy:
+    """Six toy-reach episodes of 30 frames with the 32x32 camera and the toy task (``tasks``: one per
+    episode); ``rename`` renames features (a camera under another key), ``names`` replaces per-dimension
+    names (``observation__state=[...]``)."""
     rng = np.random.default_rng(seed)
     config = ToyReachConfig(episode_length=30, image_size=32)
     rename = rename or {}
@@ -28,9 +31,9 @@ def _toy_dataset(root: Path, repo_id: str, seed: int, rename: dict[str, str] | N
     for key, value in names.items():
         features[key.replace("__", ".")] = {**features[key.replace("__", ".")], "names": value}
     episodes = []
-    for kind in KINDS:
+    for kind, task in zip(KINDS, tasks or [TASK] * len(KINDS), strict=True):
         arrays = episode_arrays(generate_episode(kind, rng, config))
-        episodes.append(("reach the goal", {rename.get(k, k): v for k, v in arrays.items()}))
+        episodes.append((task, {rename.get(k, k): v for k, v in arrays.items()}))
     write_dataset(root, repo_id, features, episodes)
     return Toy(repo_id, root, tree_hashes(root))
 
@@ -210,7 +213,8 @@ def _drop_camera(root: Path, target: Path) -> None:
     episodes = []
     for ep in range(dataset.meta.total_episodes):
         rows = np.asarray(columns["episode_index"]).reshape(-1) == ep
-        episodes.append(("reach the goal", {k: np.asarray(columns[k])[rows] for k in features}))
+        task = dataset.meta.episodes[ep]["tasks"][0]
+        episodes.append((task, {k: np.asarray(columns[k])[rows] for k in features}))
     for ft in features.values():
         ft["shape"] = tuple(ft["shape"])
     write_dataset(target, "lab/joints_plain", features, episodes)
@@ -239,3 +243,33 @@ def test_priors_alone_when_every_source_episode_is_expert(cli, experts_plain, pr
     assert result.rc == 0, result.err
     assert report["imperfect_episodes"] == [] and set(report["retrieved_by_source"]) == {"p1"}
     assert all(s["source"] == 1 for s in report["segments"])
+
+
+def test_prior_tasks_keep_the_experts_task_by_default(cli, toy_video, camera_args, tmp_path):
+    other = "stack the blocks"
+    prior = _toy_dataset(tmp_path / "mixed", "lab/mixed", seed=23, tasks=[other, TASK] * 3)
+    kept = {}
+    for rule in (None, ["all"], [other]):
+        out = tmp_path / f"out_{'default' if rule is None else rule[0].replace(' ', '_')}"
+        extra = [] if rule is None else ["--prior-tasks", *rule]
+        result, report = _retrieve(cli, toy_video, out, [*_prior_args([prior]), *camera_args, *extra])
+        assert result.rc == 0, result.err
+        kept[str(rule)] = report["sources"][1]["episodes_used"]
+        used = {int(k.split(":")[1]) for k in report["per_source_episode"] if k.startswith("p1:")}
+        assert len(used) == kept[str(rule)]
+        assert report["retrieved_by_source"]["p1"]["imperfect_frames"] == 30 * len(used)
+    assert kept == {"None": 3, "['all']": 6, "['stack the blocks']": 3}
+    rrd = tmp_path / "mixed.rrd"
+    result = cli(["inspect", str(tmp_path / "out_default"), "--save", str(rrd), "--episodes", "p1:1,p1:3"])
+    assert result.rc == 0, result.err  # a prior whose other-task episodes were left out still opens
+    result = cli(["inspect", str(tmp_path / "out_default"), "--save", str(rrd), "--episodes", "p1:0"])
+    assert result.rc == 2 and "p1:0" in result.err
+
+
+def test_only_other_task_priors_for_an_all_expert_source_say_what_to_do(cli, experts_plain, tmp_path):
+    plain = tmp_path / "plain"
+    _drop_camera(_toy_dataset(tmp_path / "other", "lab/other", seed=24, tasks=["other"] * 6).root, plain)
+    result, _ = _retrieve(cli, experts_plain, tmp_path / "out", _prior_args([Toy("lab/o", plain, {})]))
+    assert result.rc == 2 and "--prior-tasks all" in result.err, result.err
+    result, _ = _retrieve(cli, experts_plain, tmp_path / "out", ["--prior-tasks", "all", "same"])
+    assert result.rc == 2 and "not a mix" in result.err
