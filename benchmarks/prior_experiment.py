@@ -97,8 +97,15 @@ PRIOR_METHOD = "sbr_prior"
 SBR_METHOD = "sbr_world_model"
 METHOD_ALIASES = {"sbr": SBR_METHOD}
 DEFAULT_METHODS = ("bc_exp", SBR_METHOD, PRIOR_METHOD)
+
+
 # (a, b) pairs of the comparison table: a against b.
-COMPARISONS = ((PRIOR_METHOD, SBR_METHOD), (PRIOR_METHOD, "bc_exp"), (SBR_METHOD, "bc_exp"))
+def comparisons(prior_method: str = PRIOR_METHOD) -> tuple[tuple[str, str], ...]:
+    """The pairs the report compares: SBR with the prior vs SBR and BC-exp, SBR vs BC-exp."""
+    return ((prior_method, SBR_METHOD), (prior_method, "bc_exp"), (SBR_METHOD, "bc_exp"))
+
+
+COMPARISONS = comparisons()
 GENERATION_FILE = "generation.json"  # seconds of each dataset's generation, in <work>/data
 
 
@@ -115,6 +122,8 @@ class PriorSpec:
             states a task of the same layout (reach-v3) would otherwise repeat exactly.
         sweep_deltas: δ values (or ``auto``) of the retrieval-only sweep with the prior (training seed 0,
             no policy trained): how much each source gives at each δ.
+        method: The name of the SBR-with-this-prior method (its run folders), so configs with other priors
+            share the target's data and runs in one work folder.
     """
 
     tasks: list[str] = field(
@@ -130,6 +139,7 @@ class PriorSpec:
     n_imperfect: int = 40
     data_seed: int = 1  # not the target's: the same seed would repeat its initial states (see prior.json)
     sweep_deltas: list = field(default_factory=lambda: [0.8, 0.9, 0.95, 0.98, "auto"])
+    method: str = PRIOR_METHOD
 
 
 @dataclass(frozen=True)
@@ -188,8 +198,8 @@ def load_config(path: str | Path) -> tuple[BenchConfig, PriorSpec]:
         register_method(name, flags)
     if len(cfg.tasks) != 1:
         raise SystemExit(f"{path}: 'tasks' must name the one target task, not {cfg.tasks}.")
-    if cfg.tasks[0] in prior.tasks or len(set(prior.tasks)) != len(prior.tasks):
-        raise SystemExit(f"{path}: prior tasks {prior.tasks} must be distinct and differ from the target.")
+    if len(set(prior.tasks)) != len(prior.tasks):
+        raise SystemExit(f"{path}: prior tasks {prior.tasks} must be distinct.")
     if prior.data_seed == cfg.data_seed:
         logger.warning(
             "prior data_seed %d is the target's: prior tasks of the target's layout repeat its initial "
@@ -248,29 +258,28 @@ def generate(cfg: BenchConfig, prior: PriorSpec, work: Path, jobs: int) -> dict[
     return known
 
 
-def prior_flags(priors: list[Dataset]) -> list[str]:
-    """``--prior-repo-id R1 .. --prior-root P1 .. --prior-tasks all``: the prior datasets' repo ids and roots,
-    same order, every episode used (they are other tasks, which the default ``--prior-tasks same`` leaves
-    out; the runs before that flag existed used every episode too)."""
-    return [
-        "--prior-repo-id",
-        *(d.repo_id for d in priors),
-        "--prior-root",
-        *(str(d.root) for d in priors),
-        "--prior-tasks",
-        "all",
-    ]
+def prior_flags(priors: list[Dataset], target: str = "") -> list[str]:
+    """``--prior-repo-id R1 .. --prior-root P1 ..``: the prior datasets' repo ids and roots, same order; with
+    ``--prior-tasks all`` when a prior holds another task than ``target`` (the default ``--prior-tasks
+    same`` would leave its episodes out; the runs before that flag existed used every episode too)."""
+    flags = ["--prior-repo-id", *(d.repo_id for d in priors), "--prior-root", *(str(d.root) for d in priors)]
+    other_tasks = any(d.task != target for d in priors)
+    return flags + ["--prior-tasks", "all"] * other_tasks
 
 
-def register_prior_method(priors: list[Dataset]) -> None:
-    """Registers ``sbr_prior``: SBR with the world-model encoder (the default), retrieving from the priors."""
-    flags = ["--encoder", "world_model", *prior_flags(priors)]
-    register_method(PRIOR_METHOD, flags, f"SBR + prior ({len(priors)} tasks)")
+def register_prior_method(priors: list[Dataset], method: str = PRIOR_METHOD, target: str = "") -> None:
+    """Registers ``method``: SBR with the world-model encoder (the default), retrieving from the priors of
+    target task ``target``."""
+    flags = ["--encoder", "world_model", *prior_flags(priors, target)]
+    same = all(d.task == target for d in priors)
+    what = f"{len(priors)} dataset(s) of the same task" if same else f"{len(priors)} tasks"
+    register_method(method, flags, f"SBR + prior ({what})")
 
 
-def sweep_run_dir(work: Path, target: Dataset, n_expert: int, delta) -> Path:
+def sweep_run_dir(work: Path, target: Dataset, n_expert: int, delta, method: str = PRIOR_METHOD) -> Path:
     """The folder of the sweep's retrieval at ``delta``."""
-    return work / "runs" / f"{target.task}_e{n_expert}" / f"prior_sweep_d{delta}" / "seed0"
+    prefix = "prior_sweep" if method == PRIOR_METHOD else f"{method}_sweep"
+    return work / "runs" / f"{target.task}_e{n_expert}" / f"{prefix}_d{delta}" / "seed0"
 
 
 def retrieval_sweep(
@@ -280,10 +289,11 @@ def retrieval_sweep(
     accounting (runs are cached; with ``run`` False only the finished ones are read)."""
     rows = []
     for delta in prior.sweep_deltas:
-        run_dir = sweep_run_dir(work, target, cfg.n_expert, delta)
+        run_dir = sweep_run_dir(work, target, cfg.n_expert, delta, prior.method)
         if run and not (run_dir / "dataset" / REPORT_NAME).exists():
-            name = f"{PRIOR_METHOD}_d{delta}"
-            register_method(name, ["--encoder", "world_model", *prior_flags(priors), "--delta", str(delta)])
+            name = f"{prior.method}_d{delta}"
+            flags = prior_flags(priors, target.task)
+            register_method(name, ["--encoder", "world_model", *flags, "--delta", str(delta)])
             run_dir.mkdir(parents=True, exist_ok=True)
             try:
                 retrieve(cfg, name, target.root, target.repo_id, cfg.n_expert, 0, run_dir)
@@ -466,16 +476,18 @@ def by_source_of_run(run_dir: Path) -> list[dict] | None:
 
 
 # ------------------------------------------------------------------------------------------------ running
-def run_prior_one(cfg: BenchConfig, seed: int, target: Dataset, work: Path, rerun: bool) -> dict:
-    """One ``sbr_prior`` run: policy_benchmark's ``retrieve``, ``train`` and ``evaluate``, with the
-    by-source accounting in place of ``run_one``'s precision against the target's labels alone."""
-    run_dir, cached = prepared_run(work, target.task, PRIOR_METHOD, seed, cfg.n_expert, rerun)
+def run_prior_one(
+    cfg: BenchConfig, seed: int, target: Dataset, work: Path, rerun: bool, method: str = PRIOR_METHOD
+) -> dict:
+    """One ``sbr_prior`` run (``method``): policy_benchmark's ``retrieve``, ``train`` and ``evaluate``, with
+    the by-source accounting in place of ``run_one``'s precision against the target's labels alone."""
+    run_dir, cached = prepared_run(work, target.task, method, seed, cfg.n_expert, rerun)
     if cached is not None:
         return cached
     result_file = run_dir / "result.json"
-    result: dict = {"task": target.task, "method": PRIOR_METHOD, "seed": seed, "n_expert": cfg.n_expert}
+    result: dict = {"task": target.task, "method": method, "seed": seed, "n_expert": cfg.n_expert}
     ds_root, ds_repo, result["retrieve_s"] = retrieve(
-        cfg, PRIOR_METHOD, target.root, target.repo_id, cfg.n_expert, seed, run_dir
+        cfg, method, target.root, target.repo_id, cfg.n_expert, seed, run_dir
     )
     report = RetrievalReport.load(ds_root)
     by_source = by_source_of_run(run_dir) or []
@@ -488,14 +500,23 @@ def run_prior_one(cfg: BenchConfig, seed: int, target: Dataset, work: Path, reru
     ckpt, result["train_s"] = train(cfg, ds_repo, ds_root, None, seed, run_dir)
     result["success"], result["eval_s"] = evaluate(cfg, ckpt, target.task, run_dir)
     result_file.write_text(json.dumps(result, indent=2))
-    logger.info("%s %s seed %d: success %.0f%%", target.task, PRIOR_METHOD, seed, result["success"])
+    logger.info("%s %s seed %d: success %.0f%%", target.task, method, seed, result["success"])
     return result
 
 
-def run_method(cfg: BenchConfig, method: str, seed: int, target: Dataset, work: Path, rerun: bool) -> dict:
-    """One run of any method: ``sbr_prior`` here, the others through policy_benchmark's ``run_one``."""
-    if method == PRIOR_METHOD:
-        return run_prior_one(cfg, seed, target, work, rerun)
+def run_method(
+    cfg: BenchConfig,
+    method: str,
+    seed: int,
+    target: Dataset,
+    work: Path,
+    rerun: bool,
+    prior_method: str = PRIOR_METHOD,
+) -> dict:
+    """One run of any method: the prior's (``prior_method``) here, the others through policy_benchmark's
+    ``run_one``."""
+    if method == prior_method:
+        return run_prior_one(cfg, seed, target, work, rerun, method)
     return run_one(cfg, target.task, method, seed, target.root, target.repo_id, cfg.n_expert, work, rerun)
 
 
@@ -694,7 +715,7 @@ def report_lines(
         "A gap under two standard errors of the difference (sqrt(SE_a² + SE_b²)) is reported as "
         "*no difference*.",
         "",
-        *comparison_table(results),
+        *comparison_table(results, comparisons(prior.method)),
         "",
         "## Retrieval by source",
         "",
@@ -823,9 +844,9 @@ def main(argv: list[str] | None = None) -> int:
     cfg, prior = config_from_args(args)
     work = work_dir(cfg)
     datasets = datasets_of(cfg, prior, work)
-    register_prior_method([d for d in datasets if d.role == "prior"])
+    register_prior_method([d for d in datasets if d.role == "prior"], prior.method, cfg.tasks[0])
     check_methods(cfg.methods)
-    cfg.method_variants = {**cfg.method_variants, PRIOR_METHOD: RETRIEVAL_METHODS[PRIOR_METHOD]}
+    cfg.method_variants = {**cfg.method_variants, prior.method: RETRIEVAL_METHODS[prior.method]}
     argv_used = sys.argv[1:] if argv is None else argv
     command = shlex.join([sys.executable, "-m", "benchmarks.prior_experiment", *argv_used])
     t0 = time.time()
@@ -844,7 +865,9 @@ def main(argv: list[str] | None = None) -> int:
         results, failures = finished_results(cfg, target, work), []
         logger.info("--report-only: %d finished runs in %s", len(results), work)
     else:
-        run = lambda method, seed: run_method(cfg, method, seed, target, work, args.rerun)  # noqa: E731
+        run = lambda method, seed: run_method(  # noqa: E731
+            cfg, method, seed, target, work, args.rerun, prior.method
+        )
         results, failures = run_all(job_list(cfg), run, cfg.jobs, report)
     priors = [d for d in datasets if d.role == "prior"]
     sweep = retrieval_sweep(cfg, prior, target, priors, work, run=not args.report_only)

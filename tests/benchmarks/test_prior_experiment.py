@@ -145,13 +145,13 @@ def test_config_loads_with_five_distinct_prior_tasks():
     assert prior.data_seed != cfg.data_seed  # else reach-v3 / push-v3 repeat the target's initial states
 
 
-def test_config_rejects_unknown_keys_and_the_target_as_a_prior(tmp_path):
+def test_config_rejects_unknown_keys_and_repeated_prior_tasks(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"tasks": ["pick-place-v3"], "prior": {"tasks": ["push-v3"], "oops": 1}}))
     with pytest.raises(SystemExit, match="oops"):
         pe.load_config(bad)
-    bad.write_text(json.dumps({"tasks": ["pick-place-v3"], "prior": {"tasks": ["pick-place-v3"]}}))
-    with pytest.raises(SystemExit, match="differ from the target"):
+    bad.write_text(json.dumps({"tasks": ["pick-place-v3"], "prior": {"tasks": ["push-v3", "push-v3"]}}))
+    with pytest.raises(SystemExit, match="distinct"):
         pe.load_config(bad)
     bad.write_text(json.dumps({"tasks": ["pick-place-v3", "push-v3"]}))
     with pytest.raises(SystemExit, match="one target task"):
@@ -175,6 +175,22 @@ def test_prior_method_flags_and_paths(tmp_path):
     pe.check_methods(["bc_exp", "sbr_world_model", "sbr_prior"])
     with pytest.raises(SystemExit, match="Unknown methods"):
         pe.check_methods(["nope"])
+
+
+def test_a_same_task_prior_uses_the_default_prior_tasks_and_its_own_method(tmp_path):
+    same = tmp_path / "same.json"
+    values = {"tasks": ["pick-place-v3"], "methods": ["bc_exp", "sbr", "sbr_prior_same"]}
+    same.write_text(json.dumps(values | {"prior": {"tasks": ["pick-place-v3"], "method": "sbr_prior_same"}}))
+    cfg, prior = pe.load_config(same)
+    datasets = pe.datasets_of(cfg, prior, tmp_path)
+    assert datasets[1].root != datasets[0].root and datasets[1].repo_id != datasets[0].repo_id
+    pe.register_prior_method(datasets[1:], prior.method, cfg.tasks[0])
+    assert "--prior-tasks" not in pb.RETRIEVAL_METHODS["sbr_prior_same"]  # the default, same, keeps them
+    assert pe.comparisons(prior.method)[0] == ("sbr_prior_same", "sbr_world_model")
+    assert (
+        pe.sweep_run_dir(tmp_path, datasets[0], 5, 0.9, prior.method).parent.name
+        == "sbr_prior_same_sweep_d0.9"
+    )
 
 
 def test_method_aliases():
