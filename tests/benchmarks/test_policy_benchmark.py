@@ -131,7 +131,26 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
     assert "| ILID-style |" not in report  # no finished run, no row
 
 
-@pytest.mark.parametrize("name", ["state_tiny", "state_small", "state_cpu", "state_full", "image_full"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "state_tiny",
+        "state_small",
+        "state_cpu",
+        "state_full",
+        "image_full",
+        "state_ne5_auto",
+        "state_ne5_detour",
+    ],
+)
 def test_every_benchmark_config_loads(name):
     cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / f"{name}.json"))
     assert cfg.name == name and cfg.tasks and cfg.seeds and cfg.jobs >= 1
+
+
+def test_a_mix_gets_its_own_data_folder(tmp_path):
+    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / "state_ne5_detour.json"))
+    assert "detour" in cfg.mix
+    root, _ = pb.make_data(cfg, "push-v3", tmp_path, generate=False)
+    plain, _ = pb.make_data(pb.BenchConfig(n_expert=5), "push-v3", tmp_path, generate=False)
+    assert root != plain and root.name.startswith(plain.name + "_m") and "detour" in root.name
