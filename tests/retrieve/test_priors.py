@@ -120,6 +120,29 @@ def test_prior_frames_are_the_prior_datasets_frames(two_dataset_run, priors):
             np.testing.assert_allclose(a[key].numpy(), b[key].numpy(), atol=1e-6, err_msg=key)
 
 
+def _train_two_steps(out: Path, tmp_path: Path) -> Path:
+    run_dir = tmp_path / "train"
+    proc = lerobot_train(
+        ["--policy.type=baku_sbr", "--policy.device=cpu", "--policy.push_to_hub=false",
+         "--policy.n_layers=1", "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+         "--policy.token_dim=32", f"--dataset.repo_id=test/{out.name}", f"--dataset.root={out}",
+         "--steps=2", "--save_freq=2", "--batch_size=4", f"--output_dir={run_dir}"],
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, output(proc)
+    assert "SBR weights from" in proc.stdout + proc.stderr
+    return model_dir(run_dir, 2) / "model.safetensors"
+
+
+def test_two_datasets_train_with_lerobot_train_and_inspect(two_dataset_run, cli, tmp_path):
+    out, report, _ = two_dataset_run
+    rrd = tmp_path / "two.rrd"
+    result = cli(["inspect", str(out), "--save", str(rrd), "--episodes", "p1:0-5"])
+    assert result.rc == 0, result.err
+    assert "p1_ep000" in result.out and rrd.stat().st_size > 10_000
+    assert _train_two_steps(out, tmp_path).is_file()
+
+
 def test_six_datasets_train_with_lerobot_train_and_inspect(six_dataset_run, cli, tmp_path):
     out, report, _ = six_dataset_run
     assert [s["name"] for s in report["sources"]] == ["main", "p1", "p2", "p3", "p4", "p5"]
@@ -132,16 +155,7 @@ def test_six_datasets_train_with_lerobot_train_and_inspect(six_dataset_run, cli,
     assert result.rc == 0, result.err
     assert rrd.stat().st_size > 10_000
     assert f"{prior_segment['source_name']}_ep{prior_segment['source_episode']:03d}" in result.out
-    run_dir = tmp_path / "train"
-    proc = lerobot_train(
-        ["--policy.type=baku_sbr", "--policy.device=cpu", "--policy.push_to_hub=false",
-         "--policy.n_layers=1", "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
-         "--policy.token_dim=32", f"--dataset.repo_id=test/{out.name}", f"--dataset.root={out}",
-         "--steps=2", "--save_freq=2", "--batch_size=4", f"--output_dir={run_dir}"],
-        cwd=tmp_path,
-    )  # fmt: skip
-    assert proc.returncode == 0, output(proc)
-    assert (model_dir(run_dir, 2) / "model.safetensors").is_file()
+    assert _train_two_steps(out, tmp_path).is_file()
 
 
 def test_a_prior_of_another_robot_fails_naming_it(cli, toy_video, experts_plain, tmp_path):
