@@ -356,28 +356,11 @@ def read_sources(opts: RetrieveOptions) -> list[SourceData]:
 def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
     """Picks the expert and the imperfect episodes of the datasets :func:`read_sources` read and computes
     the camera features; returns them as one pool of rows."""
-    main = sources[MAIN_SOURCE]
-    if opts.expert_repo_id:
-        expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
-    else:
-        expert_episodes = select_expert_episodes(
-            main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
-        )
-        imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
-    expert_source = EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE
-    priors = list(range(len(sources) - len(opts.prior_repo_id or []), len(sources)))
-    tasks = {t for ep in expert_episodes for t in sources[expert_source].episode_tasks.get(ep, [])}
-    used = [None] * (len(sources) - len(priors)) + [
-        prior_episodes(sources[i], opts.prior_tasks, tasks, f"p{n + 1}") for n, i in enumerate(priors)
-    ]
-    if not imperfect_episodes and not any(used[i] for i in priors):
-        raise SBRError(
-            f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
-            "from. Select fewer expert episodes, add imperfect ones, or retrieve from other datasets "
-            "with --prior-repo-id (episodes of other tasks need --prior-tasks all)."
-        )
-    rows = [None if u is None else np.isin(s.episode_index, u) for s, u in zip(sources, used, strict=True)]
+    expert_source, expert_episodes, imperfect_episodes, kept = _chosen_episodes(opts, sources)
+    rows = [np.isin(s.episode_index, kept[i]) if i in kept else None for i, s in enumerate(sources)]
     kind, cameras, stats, images = _add_camera_blocks(sources, opts.image, rows)
+    # A source that keeps no row has no camera blocks, so its states are left out before they are joined.
+    states = [s.states if r is None or r.any() else None for s, r in zip(sources, rows, strict=True)]
     pool = Pool(
         sources=sources,
         expert_source=expert_source,
@@ -386,16 +369,14 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
         source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)], rows),
         episode_index=_rows([s.episode_index for s in sources], rows),
         frame_index=_rows([s.frame_index for s in sources], rows),
-        states=_rows(
-            [s.states if r is None or r.any() else None for s, r in zip(sources, rows, strict=True)], rows
-        ),
+        states=_rows(states, rows),
         actions=_rows([s.actions for s in sources], rows),
         images=images,
         image_kind=kind,
         cameras=cameras,
         camera_stats=stats,
-        priors=priors,
-        prior_episodes={i: used[i] for i in priors},
+        priors=sorted(kept),
+        prior_episodes=kept,
     )
     logger.debug(
         "Pool: %d rows from %d dataset(s), %d expert, %d imperfect; cameras %s (%s)",
@@ -407,6 +388,39 @@ def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
         kind,
     )
     return pool
+
+
+def _chosen_episodes(
+    opts: RetrieveOptions, sources: list[SourceData]
+) -> tuple[int, list[int], list[int], dict[int, list[int]]]:
+    """The expert source and its expert episodes, the main dataset's imperfect episodes and, per prior, the
+    episodes ``--prior-tasks`` keeps.
+
+    Raises:
+        SBRError: There is no imperfect episode to retrieve from.
+    """
+    main = sources[MAIN_SOURCE]
+    expert_source = EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE
+    if opts.expert_repo_id:
+        expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
+    else:
+        expert_episodes = select_expert_episodes(
+            main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
+        )
+        imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
+    tasks = {t for ep in expert_episodes for t in sources[expert_source].episode_tasks.get(ep, [])}
+    first_prior = len(sources) - len(opts.prior_repo_id or [])
+    kept = {
+        i: prior_episodes(sources[i], opts.prior_tasks, tasks, prior_name(i - first_prior + 1))
+        for i in range(first_prior, len(sources))
+    }
+    if not imperfect_episodes and not any(kept.values()):
+        raise SBRError(
+            f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
+            "from. Select fewer expert episodes, add imperfect ones, or retrieve from other datasets "
+            "with --prior-repo-id (episodes of other tasks need --prior-tasks all)."
+        )
+    return expert_source, expert_episodes, imperfect_episodes, kept
 
 
 def _rows(arrays: list[np.ndarray | None], rows: list[np.ndarray | None] | None = None) -> np.ndarray:
