@@ -287,3 +287,34 @@ def test_only_other_task_priors_for_an_all_expert_source_say_what_to_do(cli, exp
     assert result.rc == 2 and "--prior-tasks all" in result.err, result.err
     result, _ = _retrieve(cli, experts_plain, tmp_path / "out", ["--prior-tasks", "all", "same"])
     assert result.rc == 2 and "not a mix" in result.err
+
+
+def test_an_expert_dataset_and_a_prior_together(cli, toy_plain, experts_plain, priors, tmp_path):
+    plain = tmp_path / "plain_prior"
+    _drop_camera(priors[1].root, plain)
+    extra = ["--expert-repo-id", experts_plain.repo_id, "--expert-root", experts_plain.root]
+    extra += _prior_args([Toy("lab/plain_prior", plain, {})])
+    result = cli(
+        [
+            "retrieve",
+            *toy_plain.args(),
+            "--delta",
+            "0.9",
+            *FAST_ARGS,
+            "--output-root",
+            tmp_path / "out",
+            *extra,
+        ]
+    )
+    assert result.rc == 0, result.err
+    report = json.loads((tmp_path / "out" / "sbr_report.json").read_text())
+    assert [(s["index"], s["name"], s["role"]) for s in report["sources"]] == [
+        (0, "main", "main"),
+        (1, "expert", "expert"),
+        (2, "p1", "prior"),
+    ]
+    assert set(report["retrieved_by_source"]) == {"main", "p1"}  # the expert dataset is only experts
+    columns = _output_columns(tmp_path / "out")
+    assert set(columns[SOURCE_DATASET_KEY][columns[STEP_KEY] == -1]) == {1}
+    assert {s["source"] for s in report["segments"]} <= {0, 2}
+    assert {e["source"] for e in report["expert_output_episodes"]} == {"expert"}
