@@ -47,8 +47,9 @@ FLAT_MAX = 20_000
 """``auto`` indexes up to this many vectors with a flat (exact) faiss index, larger sets with IVF."""
 CHUNK = 65_536
 """Rows per faiss call when adding, searching or centring."""
-RANGE_CHUNK = 2048
-"""Queries per range search (the results of one call are all held at once)."""
+RANGE_CHUNK = 256
+"""Queries per range search. The results of one call are all held at once, about 50 bytes per neighbour
+found, and a query finds more neighbours the denser the frames: 2048 queries held ~2 GB at 10M frames."""
 EXTREME_ROWS = 256
 """Frames first recomputed exactly at each end of the nearest-expert distances."""
 EXTREME_MAX_ROWS = 65_536
@@ -195,7 +196,9 @@ class LatentIndex:
             selector = self._faiss.IDSelectorBitmap(len(selected), self._faiss.swig_ptr(bitmap))
         lims, sq, rows = self.index.range_search(x, float(radius) ** 2, params=self._params(selector))
         del bitmap
-        return lims.astype(np.int64), rows.astype(np.int64), np.sqrt(np.maximum(sq.astype(np.float64), 0.0))
+        dist = sq.astype(np.float64)
+        np.sqrt(np.maximum(dist, 0.0, out=dist), out=dist)
+        return lims.astype(np.int64, copy=False), rows.astype(np.int64, copy=False), dist
 
 
 def _pair_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
