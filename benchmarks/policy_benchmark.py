@@ -653,9 +653,9 @@ def write_report(
         "## Retrieval against the generator's labels",
         "",
         "Useful imperfect frames: every frame of a `noisy_*` episode, and the frames of a `recovery` or "
-        "`detour` episode from its hand-over to the expert on. Precision = useful retrieved / retrieved; recall = useful "
-        "retrieved / useful imperfect frames. Output frames include the expert episodes and the context "
-        "padding.",
+        "`detour` episode from its hand-over to the expert on. Precision = useful retrieved / retrieved; "
+        "recall = useful retrieved / useful imperfect frames. Output frames include the expert episodes and "
+        "the context padding.",
         "",
         *retrieval_table(results, tasks, methods),
         "",
