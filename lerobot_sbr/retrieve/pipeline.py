@@ -1,8 +1,9 @@
 """`lerobot-sbr retrieve`: from a LeRobotDataset to a new LeRobotDataset of expert + retrieved episodes.
 
 :func:`run_retrieve` runs named steps, each a few calls into :mod:`lerobot_sbr.datasets` and
-:mod:`lerobot_sbr.engine`: :func:`handle_load` (one :class:`Pool` of the source dataset's frames and, with
-``--expert-repo-id``, the expert dataset's), :func:`handle_embed`, :func:`handle_search`,
+:mod:`lerobot_sbr.engine`: :func:`~lerobot_sbr.retrieve.pool.handle_load` (one
+:class:`~lerobot_sbr.retrieve.pool.Pool` of the frames of the source dataset, an expert dataset and the
+priors), :func:`handle_embed`, :func:`handle_search`,
 :func:`handle_report`, :func:`handle_output_episodes` and :func:`handle_write`.
 """
 
@@ -14,7 +15,6 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 from typing import NamedTuple
 
@@ -22,25 +22,13 @@ import numpy as np
 
 from lerobot_sbr import __version__
 from lerobot_sbr.constants import EXPERT_STEP, REPORT_NAME, WEIGHTED_POLICIES
-from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
 from lerobot_sbr.datasets.dataset_card import push_card, push_to_hub_kwargs, write_card
-from lerobot_sbr.datasets.reading import (
-    SourceData,
-    load_lerobot_dataset,
-    read_source,
-    select_expert_episodes,
-)
 from lerobot_sbr.datasets.retrieval_output import (
-    EXPERT_ROLE,
     EXPERT_SOURCE,
-    MAIN_ROLE,
     MAIN_SOURCE,
-    PRIOR_ROLE,
     RetrievalArrays,
     RetrievalReport,
-    prior_name,
 )
-from lerobot_sbr.datasets.source_matching import check_same_features, output_key_map, parse_name_map
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
 from lerobot_sbr.engine.action_agreement import action_agreement
@@ -53,13 +41,13 @@ from lerobot_sbr.engine.delta_selection import (
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
-from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
 from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
 from lerobot_sbr.retrieve.config import AUTO_DELTA, RetrieveOptions
 from lerobot_sbr.retrieve.distributed import embed_shards, launched_group
 from lerobot_sbr.retrieve.output_order import order_output_episodes, output_episode_numbers
+from lerobot_sbr.retrieve.pool import Pool, handle_load, read_sources
 from lerobot_sbr.versions import package_versions
 
 logger = logging.getLogger(__name__)
@@ -80,123 +68,6 @@ class RetrieveOutcome:
     imperfect_episode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     push_error: str | None = None
-
-
-@dataclass
-class Pool:
-    """Every frame of the run as one table: the source dataset's rows, then (with ``--expert-repo-id``)
-    the expert dataset's, then each prior's (``--prior-repo-id``).
-
-    Attributes:
-        sources: The datasets read, indexed by the ``source`` column (``MAIN_SOURCE``, ``EXPERT_SOURCE``,
-            then the priors).
-        expert_source: The source of the expert episodes: ``EXPERT_SOURCE`` for a separate expert dataset,
-            else ``MAIN_SOURCE``.
-        expert_episodes: Expert episode indices, in the expert source.
-        imperfect_episodes: Imperfect episode indices, in the main source (every prior episode is imperfect
-            too).
-        source: Source of each row, (N,) int8.
-        episode_index: Episode of each row in its dataset, (N,).
-        frame_index: Frame of each row in its episode, (N,).
-        states: State blocks of each row, camera features included, (N, D) float64.
-        actions: Action of each row, (N, A).
-        images: Scratch camera frames of each row, (N, cameras, 3, s, s) uint8, or None.
-        image_kind: The camera features used (``none`` when no camera is).
-        cameras: Camera keys used.
-        camera_stats: Feature-cache hits and misses and decode/encode seconds, summed over the sources.
-        priors: The sources that are priors.
-        prior_episodes: The episodes of each prior that ``--prior-tasks`` keeps (the pool holds only their
-            rows; every one is imperfect).
-    """
-
-    sources: list[SourceData]
-    expert_source: int
-    expert_episodes: list[int]
-    imperfect_episodes: list[int]
-    source: np.ndarray
-    episode_index: np.ndarray
-    frame_index: np.ndarray
-    states: np.ndarray
-    actions: np.ndarray
-    images: np.ndarray | None
-    image_kind: str
-    cameras: list[str]
-    camera_stats: dict
-    priors: list[int] = field(default_factory=list)
-    prior_episodes: dict[int, list[int]] = field(default_factory=dict)
-
-    @property
-    def main(self) -> SourceData:
-        """The source dataset (``--repo-id``)."""
-        return self.sources[MAIN_SOURCE]
-
-    @property
-    def experts(self) -> SourceData:
-        """The dataset the expert episodes come from."""
-        return self.sources[self.expert_source]
-
-    @cached_property
-    def is_expert(self) -> np.ndarray:
-        """Rows of the expert episodes, (N,) bool."""
-        return (self.source == self.expert_source) & np.isin(self.episode_index, self.expert_episodes)
-
-    @cached_property
-    def expert_rows(self) -> np.ndarray:
-        """Indices of the expert rows."""
-        return np.flatnonzero(self.is_expert)
-
-    @cached_property
-    def imperfect_rows(self) -> np.ndarray:
-        """Indices of the rows of the imperfect episodes: the main source's and every prior's."""
-        main = (self.source == MAIN_SOURCE) & np.isin(self.episode_index, self.imperfect_episodes)
-        return np.flatnonzero(main | np.isin(self.source, self.priors))  # the pool holds kept priors only
-
-    @property
-    def source_names(self) -> list[str]:
-        """The name of each source: ``main``, ``expert`` (a separate expert dataset), ``p1``, ``p2``..."""
-        first_prior = len(self.sources) - len(self.priors)
-        return [
-            MAIN_ROLE
-            if i == MAIN_SOURCE
-            else EXPERT_ROLE
-            if i < first_prior
-            else prior_name(i - first_prior + 1)
-            for i in range(len(self.sources))
-        ]
-
-    def source_role(self, index: int) -> str:
-        """``main``, ``expert`` or ``prior``."""
-        return PRIOR_ROLE if index in self.priors else self.source_names[index]
-
-    @cached_property
-    def standardized(self) -> tuple[np.ndarray, np.ndarray]:
-        """The states (per block) and actions of every row, standardised (the world model, ``--delta auto``
-        and ``--action-agreement`` read the same arrays)."""
-        names = [name for name, _ in self.main.blocks]
-        states = BlockStandardizer.fit(self.states, self.main.block_dims, names).transform(self.states)
-        return states, standardize_actions(self.actions)
-
-    @cached_property
-    def _episode_offset(self) -> int:
-        return max(max(s.episodes) for s in self.sources) + 1
-
-    @cached_property
-    def training_episodes(self) -> np.ndarray:
-        """Episode of each row, numbered apart per source (the world model's windows and the search's
-        predecessors stay inside one episode of one dataset)."""
-        return self.episode_index + self.source.astype(np.int64) * self._episode_offset
-
-    def split_episode(self, numbered: int) -> tuple[int, int]:
-        """The ``(source, episode)`` of an episode number of :attr:`training_episodes`."""
-        return divmod(int(numbered), self._episode_offset)
-
-    def numbered_lengths(self) -> dict[int, int]:
-        """Frames of every episode, by its :attr:`training_episodes` number."""
-        return {
-            i * self._episode_offset + ep: n
-            for i, s in enumerate(self.sources)
-            for ep, n in s.episode_lengths.items()
-        }
 
 
 def _overlaps(a: Path, b: Path) -> bool:
@@ -329,154 +200,6 @@ def handle_target(opts: RetrieveOptions) -> OutputTarget:
     repo_id, root = resolve_output(opts)
     recover_leftovers(root)
     return OutputTarget(repo_id, root, check_output_location(root, opts.force))
-
-
-def read_sources(opts: RetrieveOptions) -> list[SourceData]:
-    """The source dataset, then the expert dataset when there is one, then the priors; each checked to
-    match the source's features and fps (after ``--camera-map``/``--joint-map``)."""
-    main = read_source(load_lerobot_dataset(opts.repo_id, opts.root, opts.revision))
-    others = [(opts.expert_repo_id, opts.expert_root, "--expert-root", "expert dataset")] * bool(
-        opts.expert_repo_id
-    )
-    for i, repo in enumerate(opts.prior_repo_id or []):
-        root = opts.prior_root[i] if opts.prior_root else None
-        others.append((repo, root, "--prior-root", f"prior dataset {prior_name(i + 1)}"))
-    cameras = parse_name_map(opts.camera_map, "--camera-map")
-    joints = parse_name_map(opts.joint_map, "--joint-map")
-    sources = [main]
-    for repo, root, flag, what in others:
-        dataset = load_lerobot_dataset(repo, root, flag=flag)
-        check_same_features(main.dataset, dataset, what, cameras, joints)
-        source = read_source(dataset)
-        source.key_map = output_key_map(dataset, cameras)
-        sources.append(source)
-    return sources
-
-
-def handle_load(opts: RetrieveOptions, sources: list[SourceData]) -> Pool:
-    """Picks the expert and the imperfect episodes of the datasets :func:`read_sources` read and computes
-    the camera features; returns them as one pool of rows."""
-    expert_source, expert_episodes, imperfect_episodes, kept = _chosen_episodes(opts, sources)
-    rows = [np.isin(s.episode_index, kept[i]) if i in kept else None for i, s in enumerate(sources)]
-    kind, cameras, stats, images = _add_camera_blocks(sources, opts.image, rows)
-    # A source that keeps no row has no camera blocks, so its states are left out before they are joined.
-    states = [s.states if r is None or r.any() else None for s, r in zip(sources, rows, strict=True)]
-    pool = Pool(
-        sources=sources,
-        expert_source=expert_source,
-        expert_episodes=list(expert_episodes),
-        imperfect_episodes=imperfect_episodes,
-        source=_rows([np.full(len(s.episode_index), i, np.int8) for i, s in enumerate(sources)], rows),
-        episode_index=_rows([s.episode_index for s in sources], rows),
-        frame_index=_rows([s.frame_index for s in sources], rows),
-        states=_rows(states, rows),
-        actions=_rows([s.actions for s in sources], rows),
-        images=images,
-        image_kind=kind,
-        cameras=cameras,
-        camera_stats=stats,
-        priors=sorted(kept),
-        prior_episodes=kept,
-    )
-    logger.debug(
-        "Pool: %d rows from %d dataset(s), %d expert, %d imperfect; cameras %s (%s)",
-        len(pool.source),
-        len(sources),
-        len(pool.expert_rows),
-        len(pool.imperfect_rows),
-        cameras,
-        kind,
-    )
-    return pool
-
-
-def _chosen_episodes(
-    opts: RetrieveOptions, sources: list[SourceData]
-) -> tuple[int, list[int], list[int], dict[int, list[int]]]:
-    """The expert source and its expert episodes, the main dataset's imperfect episodes and, per prior, the
-    episodes ``--prior-tasks`` keeps.
-
-    Raises:
-        SBRError: There is no imperfect episode to retrieve from.
-    """
-    main = sources[MAIN_SOURCE]
-    expert_source = EXPERT_SOURCE if opts.expert_repo_id else MAIN_SOURCE
-    if opts.expert_repo_id:
-        expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
-    else:
-        expert_episodes = select_expert_episodes(
-            main, opts.expert_episodes, opts.expert_task, opts.expert_success_key
-        )
-        imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
-    tasks = {t for ep in expert_episodes for t in sources[expert_source].episode_tasks.get(ep, [])}
-    first_prior = len(sources) - len(opts.prior_repo_id or [])
-    kept = {
-        i: prior_episodes(sources[i], opts.prior_tasks, tasks, prior_name(i - first_prior + 1))
-        for i in range(first_prior, len(sources))
-    }
-    if not imperfect_episodes and not any(kept.values()):
-        raise SBRError(
-            f"All {len(expert_episodes)} episodes are expert, so there is no imperfect data to retrieve "
-            "from. Select fewer expert episodes, add imperfect ones, or retrieve from other datasets "
-            "with --prior-repo-id (episodes of other tasks need --prior-tasks all)."
-        )
-    return expert_source, expert_episodes, imperfect_episodes, kept
-
-
-def _rows(arrays: list[np.ndarray | None], rows: list[np.ndarray | None] | None = None) -> np.ndarray:
-    """The arrays of each source, one after the other, each cut to its ``rows`` (a mask; None: every row);
-    a source that keeps no row is left out (its array may be None). One whole source: no copy."""
-    rows = rows or [None] * len(arrays)
-    parts = [a if r is None else a[r] for a, r in zip(arrays, rows, strict=True) if r is None or r.any()]
-    return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-
-def prior_episodes(source: SourceData, rule: list[str], expert_tasks: set[str], name: str) -> list[int]:
-    """The episodes of a prior that ``--prior-tasks`` keeps: ``same`` (the default) those with one of the
-    expert episodes' tasks, ``all`` every one, else those with one of the given task strings."""
-    if rule == ["all"]:
-        return list(source.episodes)
-    wanted = expert_tasks if rule == ["same"] else set(rule)
-    kept = [ep for ep in source.episodes if wanted & set(source.episode_tasks.get(ep, []))]
-    if len(kept) < len(source.episodes):
-        logger.info(
-            "Prior %s (%s): %d of its %d episodes have the task(s) %s (--prior-tasks %s)%s",
-            name,
-            source.dataset.repo_id,
-            len(kept),
-            len(source.episodes),
-            sorted(wanted)[:3],
-            " ".join(rule),
-            "; retrieve from the others with --prior-tasks all" if rule == ["same"] else "",
-        )
-    return kept
-
-
-def _add_camera_blocks(
-    sources: list[SourceData], options: ImageFeatureOptions, rows: list[np.ndarray | None]
-) -> tuple[str, list[str], dict, np.ndarray | None]:
-    """Computes each source's camera features and adds them to its state blocks; ``scratch`` frames stay
-    beside the states instead, for the world model's conv encoder. A source that keeps no row (``rows``, as
-    for :func:`_rows`) is not decoded.
-
-    Returns:
-        The kind, the camera keys, the cache statistics summed over the sources, and the scratch frames
-        of every kept row, (N, cameras, 3, s, s), or None.
-    """
-    active = [r is None or bool(r.any()) for r in rows]
-    features = [camera_features(s, options) if a else None for s, a in zip(sources, active, strict=True)]
-    stats: dict = {}
-    for f in filter(None, features):
-        for key, value in f.stats.items():
-            stats[key] = stats.get(key, 0) + value
-    kind, keys = features[0].kind, list(features[0].blocks)  # every source's blocks in the main's order
-    if kind == "scratch":
-        frames = [None if f is None else np.stack([f.blocks[k] for k in keys], axis=1) for f in features]
-        return kind, keys, stats, _rows(frames, rows)
-    for source, f in zip(sources, features, strict=True):
-        if f is not None:
-            source.blocks.extend((k, f.blocks[k]) for k in keys)
-    return kind, keys, stats, None
 
 
 def handle_embed(pool: Pool, opts: RetrieveOptions) -> tuple[np.ndarray, TrainingLog | None]:
