@@ -149,10 +149,30 @@ class LatentIndex:
             sample = np.sort(rng.choice(n, size=size, replace=False))
             self.index.train(_centred_rows(z, center, sample))
         self.max_norm = 0.0
+        lists = np.empty(n, dtype=np.int64) if kind == "ivf" else None
         for start in range(0, n, CHUNK):
             x = _centred_rows(z, center, slice(start, start + CHUNK))
             self.max_norm = max(self.max_norm, float(np.sqrt((x.astype(np.float64) ** 2).sum(1).max())))
-            self.index.add(x)
+            if lists is None:
+                self.index.add(x)
+            else:
+                lists[start : start + len(x)] = self.index.quantizer.assign(x, 1)[:, 0]
+        if lists is not None:
+            self._fill_lists(z, center, lists)
+
+    def _fill_lists(self, z: torch.Tensor, center: torch.Tensor, lists: np.ndarray) -> None:
+        """Adds every vector to its inverted list (``lists``), one call per list, as ``index.add`` would
+        (same lists, same order) but with each list allocated once at its final size: appending vector by
+        vector grows the lists by doubling, up to twice the memory (1.3 GB more at 10M x 64)."""
+        order = np.argsort(lists, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(lists, minlength=self.nlist))])
+        for list_no in np.flatnonzero(np.diff(bounds)):
+            rows = order[bounds[list_no] : bounds[list_no + 1]]
+            codes = _centred_rows(z, center, rows).view(np.uint8)
+            ids = np.ascontiguousarray(rows, dtype=np.int64)
+            sp = self._faiss.swig_ptr
+            self.index.invlists.add_entries(int(list_no), len(rows), sp(ids), sp(codes))
+        self.index.ntotal = len(lists)
 
     def _params(self, selector: object | None = None) -> object:
         if self.kind == "ivf":

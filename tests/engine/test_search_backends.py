@@ -123,6 +123,24 @@ def test_borderline_frames_get_their_exact_distance_to_the_grown_reference_set()
     np.testing.assert_allclose(d[rows][unreached], brute[unreached], rtol=1e-4)
 
 
+def test_ivf_lists_filled_list_by_list_hold_what_faiss_add_would(monkeypatch):
+    z = torch.from_numpy(random_walks(6, n_episodes=60)[1])
+    center = z.mean(0)
+    faiss = faiss_search.import_faiss()
+    built = faiss_search.LatentIndex(faiss, z, center, "ivf", nprobe=4)
+
+    def by_add(self, z, center, lists):
+        self.index.add(faiss_search._centred_rows(z, center, slice(None)))
+
+    monkeypatch.setattr(faiss_search.LatentIndex, "_fill_lists", by_add)
+    added = faiss_search.LatentIndex(faiss, z, center, "ivf", nprobe=4)
+    assert built.kind == "ivf" and built.index.ntotal == added.index.ntotal == len(z)
+    x = faiss_search._centred_rows(z, center, slice(0, 500))
+    for a, b in zip(built.within_lists(x, 1.0), added.within_lists(x, 1.0), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(built.nearest(x)[1], added.nearest(x)[1])
+
+
 def test_auto_nlist():
     assert faiss_search.auto_nlist(50_000) == 1024
     assert faiss_search.auto_nlist(1_000_000) == 4096
