@@ -67,12 +67,14 @@ RETRIEVAL_METHODS: dict[str, list[str]] = {
     "sbr_none": ["--encoder", "none"],
     "ilid": ["--method", "ilid"],
 }
-SOURCE_METHODS = ("bc_exp", "bc_all")
+SOURCE_METHODS = ("bc_exp", "bc_all", "bc_exp_own")
 VERSION_PACKAGES = ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_policy_sbr")
 ALL_METHODS = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
+DEFAULT_METHODS = ("bc_exp", "bc_all", *RETRIEVAL_METHODS)  # the issue's grid; bc_exp_own on request
 LABELS = {
     "bc_exp": "BC-exp",
     "bc_all": "BC-all",
+    "bc_exp_own": "BC-exp (experts-only dataset, its own stats)",
     "sbr_world_model": "SBR (world model)",
     "sbr_autoencoder": "SBR (autoencoder)",
     "sbr_none": "SBR (no encoder)",
@@ -195,7 +197,7 @@ class BenchConfig:
     name: str = "state"
     tasks: list[str] = field(default_factory=lambda: ["pick-place-v3", "push-v3", "assembly-v3"])
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
-    methods: list[str] = field(default_factory=lambda: list(ALL_METHODS))
+    methods: list[str] = field(default_factory=lambda: list(DEFAULT_METHODS))
     n_expert: int = 20
     n_imperfect: int = 100
     data_seed: int = 0
@@ -290,15 +292,27 @@ def make_data(cfg: BenchConfig, task: str, work: Path, generate: bool = True) ->
 
 def subset_experts(src_root: Path, src_repo: str, n_full: int, n_keep: int, work: Path) -> tuple[Path, str]:
     """The source without expert episodes n_keep..n_full-1 (same imperfect set), labels remapped."""
-    out = work / "data" / f"{src_root.name}_keep{n_keep}"
-    new_repo = f"{src_repo}_keep{n_keep}"
+    return without_episodes(src_root, src_repo, list(range(n_keep, n_full)), f"keep{n_keep}", work)
+
+
+def experts_only(src_root: Path, src_repo: str, n_expert: int, n_total: int, work: Path) -> tuple[Path, str]:
+    """The source's expert episodes alone, as a dataset of its own (so its stats are the experts')."""
+    return without_episodes(src_root, src_repo, list(range(n_expert, n_total)), "experts", work)
+
+
+def without_episodes(
+    src_root: Path, src_repo: str, drop: list[int], suffix: str, work: Path
+) -> tuple[Path, str]:
+    """A copy of the source without episodes ``drop`` (LeRobot's ``delete_episodes``, which recomputes the
+    stats from the kept episodes), its labels remapped; made once."""
+    out = work / "data" / f"{src_root.name}_{suffix}"
+    new_repo = f"{src_repo}_{suffix}"
     if (out / LABELS_FILE).exists():
         return out, new_repo
     from lerobot.datasets.dataset_tools import delete_episodes
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset(src_repo, root=src_root)
-    drop = list(range(n_keep, n_full))
     delete_episodes(ds, episode_indices=drop, output_dir=out, repo_id=new_repo)
     labels = json.loads((src_root / LABELS_FILE).read_text())
     kept = [e for e in labels["episodes"] if e["episode_index"] not in set(drop)]
@@ -396,6 +410,9 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
     if method == "bc_exp":
         ds_repo, ds_root, episodes = src_repo, src_root, list(range(n_expert))
         result["retrieve_s"] = 0.0
+    elif method == "bc_exp_own":
+        ds_root, ds_repo = experts_only(src_root, src_repo, n_expert, n_total, work)
+        episodes, result["retrieve_s"] = None, 0.0
     elif method == "bc_all":
         ds_repo, ds_root, episodes = src_repo, src_root, None
         result["retrieve_s"] = 0.0
