@@ -77,7 +77,7 @@ def test_tables_render():
 def test_full_config_covers_the_issue_grid():
     cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / "state_full.json"))
     assert cfg.tasks == ["pick-place-v3", "push-v3", "assembly-v3"]
-    assert len(cfg.seeds) == 5 and set(cfg.methods) == set(pb.ALL_METHODS)
+    assert len(cfg.seeds) == 5 and set(cfg.methods) == set(pb.DEFAULT_METHODS)
     assert cfg.sweep_n_expert == [5, 10, 20] and cfg.eval_episodes == 50
 
 
