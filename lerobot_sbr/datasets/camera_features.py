@@ -20,10 +20,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from lerobot_sbr.datasets.camera_frames import FrameChunk, camera_keys, source_chunks
+from lerobot_sbr.datasets.camera_frames import FrameChunk, camera_key, camera_keys, source_chunks
 from lerobot_sbr.datasets.feature_cache import FeatureCache, default_cache_dir
 from lerobot_sbr.datasets.frame_loader import decoded_chunks, default_decode_workers
-from lerobot_sbr.datasets.reading import IMAGE_PREFIX, SourceData
+from lerobot_sbr.datasets.reading import SourceData
 from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.frozen_encoders import (
@@ -205,11 +205,7 @@ class _Job:
     @classmethod
     def make(cls, source: SourceData, options: ImageFeatureOptions) -> _Job:
         if options.cameras and source.key_map:  # --cameras names the main dataset's keys
-            own = [
-                source.source_key(c if c.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + c)
-                for c in options.cameras
-            ]
-            options = replace(options, cameras=own)
+            options = replace(options, cameras=[source.source_key(camera_key(c)) for c in options.cameras])
         kind, keys = resolve_kind(options, source.dataset)
         weights = None if kind in ("none", "scratch") else _weights_path(kind, options)
         weights_id = f"scratch-{options.scratch_size}" if kind == "scratch" else None

@@ -18,6 +18,11 @@ if TYPE_CHECKING:
 DEFAULT_MAX_FRAMES = 256
 
 
+def camera_key(name: str) -> str:
+    """A camera name as a feature key (``wrist`` -> ``observation.images.wrist``)."""
+    return name if name.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + name
+
+
 def camera_keys(dataset, cameras: list[str] | None = None) -> list[str]:
     """The dataset's camera features (``observation.images.*``), or the chosen subset, validated.
 
@@ -30,7 +35,7 @@ def camera_keys(dataset, cameras: list[str] | None = None) -> list[str]:
         return available
     chosen = []
     for name in cameras:
-        key = name if name.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + name
+        key = camera_key(name)
         if key not in available:
             raise SBRError(
                 f"--cameras names {name!r}, which the dataset does not have; its cameras are "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 
+from lerobot_sbr.datasets.camera_frames import camera_key
 from lerobot_sbr.datasets.reading import DEFAULT_KEYS, IMAGE_PREFIX
 from lerobot_sbr.errors import SBRError
 
@@ -36,11 +37,6 @@ def parse_name_map(
             raise SBRError(f"{flag} maps {other!r} twice ({mapping[other]!r} and {main!r}); keep one.")
         mapping[other] = main
     return mapping
-
-
-def camera_key(name: str) -> str:
-    """A camera name as a feature key (``wrist`` -> ``observation.images.wrist``)."""
-    return name if name.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + name
 
 
 def _user_features(features: dict) -> dict:

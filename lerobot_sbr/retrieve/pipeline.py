@@ -408,7 +408,7 @@ def handle_output_episodes(
     rows = pool.imperfect_rows
     episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
     segments = group_segments(
-        result.step, pool.numbered_lengths(), episode, frame, opts.context_before, opts.context_after
+        result.step, pool.numbered_lengths, episode, frame, opts.context_before, opts.context_after
     )
     step_by_frame: dict[int, dict[int, int]] = {}
     for row in np.flatnonzero(result.retrieved):
@@ -421,7 +421,7 @@ def handle_output_episodes(
             padded_frames - sum(seg.length for seg in segments),
             len(segments),
         )
-    weight_by_frame = _per_episode_frames(episode, frame, result.weight, pool.numbered_lengths())
+    weight_by_frame = _per_episode_frames(episode, frame, result.weight, pool.numbered_lengths)
     by_source = []
     for seg in segments:
         _, steps, _ = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)

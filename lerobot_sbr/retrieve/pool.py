@@ -141,6 +141,7 @@ class Pool:
         """The ``(source, episode)`` of an episode number of :attr:`training_episodes`."""
         return divmod(int(numbered), self._episode_offset)
 
+    @cached_property
     def numbered_lengths(self) -> dict[int, int]:
         """Frames of every episode, by its :attr:`training_episodes` number."""
         return {
