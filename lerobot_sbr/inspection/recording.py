@@ -209,11 +209,12 @@ def timeline_name(
     """``ep005``, ``ep001_expert``, ``expert_ds_ep002`` for an episode of a separate expert dataset,
     ``p1_ep004`` for one of the first prior; ``out_ep003`` (``out_ep000_expert``) for an output episode when
     only the output's columns are left."""
+    dataset = dataset or ("e" if source == EXPERT_SOURCE else "")  # the default prefixes: main, expert
     if from_output:
         return f"out_ep{episode:0{width}d}" + ("_expert" if is_expert else "")
-    if source == EXPERT_SOURCE and dataset in ("", "e"):
+    if dataset == "e":
         return f"expert_ds_ep{episode:0{width}d}"
-    if source != MAIN_SOURCE:
+    if dataset:
         return f"{dataset}_ep{episode:0{width}d}"
     return f"ep{episode:0{width}d}" + ("_expert" if is_expert else "")
 
