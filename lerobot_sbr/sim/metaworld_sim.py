@@ -139,9 +139,17 @@ def check_cameras(cameras: tuple[str, ...] | list[str]) -> None:
         raise SBRError(f"Camera names repeat in {list(cameras)}.")
 
 
-def policy_class_name(task: str) -> str:
-    """Name of MetaWorld's scripted policy for ``task``: ``pick-place-v3`` -> ``SawyerPickPlaceV3Policy``."""
-    return "Sawyer" + "".join(part.capitalize() for part in task.split("-")) + "Policy"
+def expert_policy(task: str) -> Any:
+    """A new instance of MetaWorld's scripted policy for ``task``, from its ``ENV_POLICY_MAP`` (which knows
+    the names that do not follow the task's: ``peg-insert-side-v3`` -> ``SawyerPegInsertionSideV3Policy``)."""
+    import_metaworld()
+    from metaworld.policies import ENV_POLICY_MAP
+
+    if task not in ENV_POLICY_MAP:
+        raise SBRError(
+            f"MetaWorld has no scripted policy for {task!r}; choose one of: {', '.join(ENV_POLICY_MAP)}."
+        )
+    return ENV_POLICY_MAP[task]()
 
 
 def split_obs(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -219,7 +227,6 @@ class MetaWorldTask:
         self, task: str, max_steps: int = MAX_PATH_LENGTH, image_size: int = 0, cameras: tuple[str, ...] = ()
     ) -> None:
         import_metaworld()
-        import metaworld.policies
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
         check_task(task)
@@ -234,7 +241,7 @@ class MetaWorldTask:
         self.env._freeze_rand_vec = False  # a new object/goal position at every reset
         self.env.seeded_rand_vec = True  # drawn by env.np_random, which env.seed() seeds
         self.env.max_path_length = max(int(max_steps), 1)
-        self.expert = getattr(metaworld.policies, policy_class_name(task))()
+        self.expert = expert_policy(task)
         self.renderer = (
             FastRenderer(self.env.model, image_size, tuple(cameras)) if image_size and cameras else None
         )

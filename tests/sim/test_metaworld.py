@@ -360,3 +360,20 @@ def test_detour_steers_to_another_goal_then_to_the_true_one():
         expected = np.clip(sim.expert_action(seen), -1, 1)
         np.testing.assert_allclose(controller.action(t, obs), expected, atol=1e-6)
     assert "detour" not in PLAIN.mix and "detour" in KINDS  # opt-in: the default mix is unchanged
+
+
+@pytest.mark.parametrize("task", ["pick-place-v3", "peg-insert-side-v3"])
+def test_expert_policy_of_tasks_whose_policy_names_differ(task):
+    """MetaWorld's policy map, not a name built from the task: peg-insert-side's policy is 'PegInsertion'."""
+    from lerobot_sbr.sim.metaworld_sim import expert_policy
+
+    policy = expert_policy(task)
+    assert hasattr(policy, "get_action")
+
+
+def test_expert_policy_of_unknown_task_names_the_choices():
+    from lerobot_sbr.errors import SBRError
+    from lerobot_sbr.sim.metaworld_sim import expert_policy
+
+    with pytest.raises(SBRError, match="no scripted policy for 'no-task-v3'.*pick-place-v3"):
+        expert_policy("no-task-v3")
