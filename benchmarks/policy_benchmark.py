@@ -210,6 +210,9 @@ class BenchConfig:
     batch_size: int = 64
     policy_args: list[str] = field(default_factory=list)  # e.g. ["--policy.n_layers=4"]
     eval_episodes: int = 50
+    eval_batch_size: int = (
+        1  # lerobot-eval --eval.batch_size (envs stepped together; same seeds, same states)
+    )
     device: str = "cpu"
     # N_e sweep (paper Table III): BC-exp and SBR on one task with 5/10/20 experts, fixed imperfect set.
     sweep_task: str | None = "pick-place-v3"
@@ -221,6 +224,12 @@ class BenchConfig:
     # Extra retrieval methods, name -> retrieve flags, e.g. {"sbr_none_d0.9": ["--encoder", "none",
     # "--delta", "0.9"]}: the variants method.md invites (δ, K, γ, --search literal, ...).
     method_variants: dict[str, list[str]] = field(default_factory=dict)
+    # Method -> its own training seeds (a subset of ``seeds``), e.g. fewer seeds for the side methods.
+    method_seeds: dict[str, list[int]] = field(default_factory=dict)
+
+    def seeds_of(self, method: str) -> list[int]:
+        """The training seeds ``method`` runs with: its ``method_seeds`` entry, else ``seeds``."""
+        return self.method_seeds.get(method, self.seeds)
 
     @classmethod
     def load(cls, path: str | None) -> BenchConfig:
@@ -367,7 +376,8 @@ def evaluate(cfg, ckpt, task, run_dir) -> tuple[float, float]:
 
             shutil.rmtree(out)
         cmd = [str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=sbr_metaworld"]
-        cmd += [f"--env.task={task}", f"--eval.n_episodes={cfg.eval_episodes}", "--eval.batch_size=1"]
+        cmd += [f"--env.task={task}", f"--eval.n_episodes={cfg.eval_episodes}"]
+        cmd += [f"--eval.batch_size={cfg.eval_batch_size}"]
         cmd += [f"--policy.device={cfg.device}", f"--output_dir={out}"]
         if cfg.image_size == 0:
             cmd += ["--env.cameras=none"]
@@ -794,6 +804,8 @@ def job_list(
     for seed in cfg.seeds:
         for task in cfg.tasks:
             for method in cfg.methods:
+                if seed not in cfg.seeds_of(method):
+                    continue
                 src = (data[task], repo_id(task, cfg.n_expert), cfg.n_expert)
                 jobs.append(("grid", (cfg, task, method, seed, *src, work, rerun)))
         for n, root, rid in sweep:
