@@ -141,6 +141,8 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
         "image_full",
         "state_ne5_auto",
         "state_ne5_detour",
+        "v2",
+        "v2_pilot",
     ],
 )
 def test_every_benchmark_config_loads(name):
@@ -154,3 +156,33 @@ def test_a_mix_gets_its_own_data_folder(tmp_path):
     root, _ = pb.make_data(cfg, "push-v3", tmp_path, generate=False)
     plain, _ = pb.make_data(pb.BenchConfig(n_expert=5), "push-v3", tmp_path, generate=False)
     assert root != plain and root.name.startswith(plain.name + "_m") and "detour" in root.name
+
+
+def test_method_seeds_give_a_method_its_own_seeds(tmp_path):
+    cfg = pb.BenchConfig(tasks=["t"], seeds=[0, 1, 2], methods=["bc_exp", "ilid"], method_seeds={"ilid": [1]})
+    jobs = pb.job_list(cfg, {"t": tmp_path}, [], tmp_path, False)
+    assert [pb.run_key(a)[1:3] for _, a in jobs] == [("bc_exp", 0), ("bc_exp", 1), ("ilid", 1), ("bc_exp", 2)]
+
+
+def test_method_seeds_of_an_unknown_method_is_refused(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"methods": ["bc_exp"], "method_seeds": {"bc_ex": [0]}}))
+    with pytest.raises(SystemExit, match="method_seeds: unknown methods \\['bc_ex'\\]"):
+        pb.BenchConfig.load(str(path))
+
+
+def test_eval_batch_size_reaches_lerobot_eval(tmp_path, monkeypatch):
+    seen = []
+
+    def fake_run_cmd(cmd, log):
+        seen.append(cmd)
+        (tmp_path / "run" / "eval").mkdir(parents=True)
+        (tmp_path / "run" / "eval" / "eval_info.json").write_text(
+            json.dumps({"overall": {"pc_success": 30.0}})
+        )
+        return 1.0
+
+    monkeypatch.setattr(pb, "run_cmd", fake_run_cmd)
+    cfg = pb.BenchConfig(eval_episodes=50, eval_batch_size=10)
+    assert pb.evaluate(cfg, tmp_path / "ckpt", "push-v3", tmp_path / "run") == (30.0, 1.0)
+    assert "--eval.batch_size=10" in seen[0] and "--eval.n_episodes=50" in seen[0]
