@@ -251,6 +251,9 @@ class BenchConfig:
         bad = [m for m in cfg.methods + cfg.sweep_methods if m not in known_methods]
         if bad:
             raise SystemExit(f"Unknown methods {bad}; choose from {list(known_methods)}.")
+        bad = [m for m in cfg.method_seeds if m not in known_methods]
+        if bad:
+            raise SystemExit(f"method_seeds: unknown methods {bad}; choose from {list(known_methods)}.")
         return cfg
 
 

@@ -295,7 +295,7 @@ def handle_report(
             if pool.expert_source == EXPERT_SOURCE
             else None
         ),
-        sources=_source_entries(pool, opts),
+        sources=_describe_sources(pool, opts),
         expert_selection={key: getattr(opts, key) for key in expert_selection},
         expert_episodes=[int(e) for e in pool.expert_episodes],
         imperfect_episodes=[int(e) for e in pool.imperfect_episodes],
@@ -315,7 +315,7 @@ def handle_report(
     )
 
 
-def _source_entries(pool: Pool, opts: RetrieveOptions) -> list[dict]:
+def _describe_sources(pool: Pool, opts: RetrieveOptions) -> list[dict]:
     """The report's ``sources``: every dataset read, by the index of the ``source`` arrays."""
     entries = []
     for i, (source, name) in enumerate(zip(pool.sources, pool.source_names, strict=True)):
