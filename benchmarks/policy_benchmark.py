@@ -526,6 +526,29 @@ def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> 
     return lines
 
 
+def gap_cell(a: list[float], b: list[float]) -> str:
+    """``+10.0 ± 3.7 better``: mean(a) - mean(b), the SE of the gap and :func:`compare`'s verdict."""
+    (ma, sa), (mb, sb) = mean_se(a), mean_se(b)
+    if sa is None or sb is None:
+        return "–" if not a or not b else f"{ma - mb:+.1f} (1 seed)"
+    return f"{ma - mb:+.1f} ± {math.sqrt(sa**2 + sb**2):.1f} {compare(a, b)}"
+
+
+def per_task_table(
+    results: list[dict], tasks: list[str], methods: list[str], base: str = "bc_exp"
+) -> list[str]:
+    """Per task, each method's gap to ``base`` (the per-task verdicts the mean-over-tasks table hides)."""
+
+    def vals(task, method):
+        return [r["success"] for r in results if r["task"] == task and r["method"] == method]
+
+    lines = [markdown_row(["method", *tasks]), markdown_rule(len(tasks) + 1)]
+    for m in methods:
+        if m != base:
+            lines.append(markdown_row([LABELS[m], *(gap_cell(vals(t, m), vals(t, base)) for t in tasks)]))
+    return lines
+
+
 def defined_precisions(retrievals: list[dict]) -> list[float]:
     """The runs' precisions, leaving out runs that retrieved nothing (precision NaN)."""
     return [x["precision"] for x in retrievals if not math.isnan(x["precision"])]
@@ -679,6 +702,10 @@ def write_report(
         "tasks) is reported as *no difference*.",
         "",
         *success_table(results, tasks, methods),
+        "",
+        "## Per task: gap to BC-exp (points, ± SE of the gap, verdict)",
+        "",
+        *per_task_table(results, tasks, methods),
         "",
         "## Retrieval against the generator's labels",
         "",

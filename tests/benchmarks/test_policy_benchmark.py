@@ -72,6 +72,14 @@ def test_tables_render():
     assert "| SBR (world model) | 65.0 ± 5.0 | 65.0 ± 5.0 | better | – | – |" in table
     assert "| BC-exp | 15.0 ± 5.0 |" in table
     assert "Time" not in table and pb.timing_table(results)[2].startswith("| BC-exp | 2 |")
+    gaps = "\n".join(pb.per_task_table(results, ["t"], ["bc_exp", "sbr_world_model"]))
+    assert "| SBR (world model) | +50.0 ± 7.1 better |" in gaps and "| BC-exp |" not in gaps
+
+
+def test_gap_cell_with_one_seed_or_none():
+    assert pb.gap_cell([30.0], [10.0]) == "+20.0 (1 seed)"
+    assert pb.gap_cell([], [10.0, 20.0]) == "–"
+    assert pb.gap_cell([10.0, 12.0], [10.0, 14.0]) == "-1.0 ± 2.2 no difference"
 
 
 def test_full_config_covers_the_issue_grid():
