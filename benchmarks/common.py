@@ -1,14 +1,21 @@
-"""What the benchmark scripts share: environment defaults, the CPU name, a stopwatch, markdown table rows.
+"""What the benchmark scripts share: environment defaults, the CPU name, a stopwatch, markdown table rows,
+the runner of jobs side by side.
 
 Standard library only, so that a script can set the environment with it before numpy or torch is imported.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import platform
 import time
-from collections.abc import Iterable, MutableMapping
+from collections.abc import Callable, Iterable, MutableMapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from threading import Lock
+from typing import Any
+
+logger = logging.getLogger(__name__)
 
 # Offline, one thread per process (the machines are shared), quiet AV1 encoder, headless MuJoCo.
 ENV_DEFAULTS = {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "SVT_LOG": "1", "MUJOCO_GL": "egl"}
@@ -54,3 +61,41 @@ def markdown_row(cells: Iterable[str]) -> str:
 def markdown_rule(n_columns: int) -> str:
     """The header rule of a markdown table of ``n_columns`` left-aligned columns: ``|---|---|``."""
     return "|---" * n_columns + "|"
+
+
+def run_parallel(
+    jobs: Sequence[tuple],
+    run: Callable[..., Any],
+    n_parallel: int,
+    on_done: Callable[[list[Any]], None] = lambda results: None,
+) -> tuple[list[Any], list[str]]:
+    """Runs ``run(*job)`` for every job, ``n_parallel`` at a time (threads; each run starts subprocesses).
+
+    Args:
+        jobs: The arguments of each run.
+        run: One run; a ``RuntimeError`` (a failed command) is recorded and the others go on.
+        n_parallel: Runs side by side.
+        on_done: Called with the finished results (in job order) after each run, one call at a time.
+
+    Returns:
+        The results in job order (failed runs left out) and the failure messages (``"<job>: <error>"``).
+    """
+    done: dict[int, Any] = {}
+    failures: list[str] = []
+    lock = Lock()
+
+    def one(i: int) -> None:
+        try:
+            result = run(*jobs[i])
+        except RuntimeError as e:
+            logger.error("run %s failed: %s", jobs[i], e)
+            with lock:
+                failures.append(f"{jobs[i]}: {e}")
+            return
+        with lock:
+            done[i] = result
+            on_done([done[k] for k in sorted(done)])
+
+    with ThreadPoolExecutor(max_workers=max(1, n_parallel)) as pool:
+        list(pool.map(one, range(len(jobs))))
+    return [done[k] for k in sorted(done)], failures

@@ -51,7 +51,7 @@ if __package__ in (None, ""):  # run as a script: the repository root holds the 
 
 import numpy as np  # noqa: E402
 
-from benchmarks.common import markdown_row, markdown_rule, set_env_defaults  # noqa: E402
+from benchmarks.common import markdown_row, markdown_rule, run_parallel, set_env_defaults  # noqa: E402
 from lerobot_sbr.constants import REPORT_NAME  # noqa: E402
 from lerobot_sbr.datasets.retrieval_output import RetrievalArrays, RetrievalReport  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import LABELS_FILE  # noqa: E402
@@ -458,39 +458,26 @@ def run_jobs(jobs, n_parallel, cfg, results_dir: Path, command: str, t0: float, 
     Returns the grid and sweep results in the jobs' order (not their completion order). A failed run is
     reported and skipped so that the others still land; the exit status says so.
     """
-    from concurrent.futures import ThreadPoolExecutor
-    from threading import Lock
-
-    done: dict[int, dict] = {}
-    lock = Lock()
-    failures: list[str] = []
     # A sweep run with the grid's N_e is the grid's run (same folder): run it once, report it in both.
     first: dict[tuple, int] = {}
     for i, (_, a) in enumerate(jobs):
         first.setdefault(run_key(a), i)
     owner = [first[run_key(a)] for _, a in jobs]
 
-    def ordered(kind: str) -> list[dict]:
-        return [done[owner[i]] for i, (k, _) in enumerate(jobs) if k == kind and owner[i] in done]
+    def ordered(finished: dict[int, dict], kind: str) -> list[dict]:
+        return [finished[owner[i]] for i, (k, _) in enumerate(jobs) if k == kind and owner[i] in finished]
 
-    def one(i: int) -> None:
-        try:
-            r = run_one(*jobs[i][1])
-        except RuntimeError as e:
-            with lock:
-                failures.append(str(e))
-            print(f"  run failed: {e}", flush=True)
-            return
-        with lock:
-            done[i] = r
-            grid, sweep = ordered("grid"), ordered("sweep")
-            write_report(cfg, grid, sweep, results_dir, command, time.time() - t0, notes)
+    def report(pairs: list[tuple[int, dict]]) -> None:
+        finished = dict(pairs)
+        grid, sweep = ordered(finished, "grid"), ordered(finished, "sweep")
+        write_report(cfg, grid, sweep, results_dir, command, time.time() - t0, notes)
 
-    with ThreadPoolExecutor(max_workers=max(1, n_parallel)) as pool:
-        list(pool.map(one, sorted(set(owner))))
+    unique = [(i, *run_key(jobs[i][1])) for i in sorted(set(owner))]
+    pairs, failures = run_parallel(unique, lambda i, *_: (i, run_one(*jobs[i][1])), n_parallel, report)
     if failures:
         raise SystemExit(f"{len(failures)} run(s) failed; the report holds the others. First: {failures[0]}")
-    return ordered("grid"), ordered("sweep")
+    finished = dict(pairs)
+    return ordered(finished, "grid"), ordered(finished, "sweep")
 
 
 # ----------------------------------------------------------------------------------------------- reporting

@@ -44,16 +44,15 @@ import math
 import shlex
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from threading import Lock
 
 if __package__ in (None, ""):  # run as a script: the repository root holds the `benchmarks` package
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import markdown_row, markdown_rule, set_env_defaults  # noqa: E402
+from benchmarks.common import markdown_row, markdown_rule, run_parallel, set_env_defaults  # noqa: E402
 
 set_env_defaults()  # before numpy / torch: offline, one thread, headless MuJoCo
 
@@ -534,44 +533,6 @@ def job_list(cfg: BenchConfig) -> list[tuple[str, int]]:
     return [(m, s) for s in cfg.seeds for m in cfg.methods]
 
 
-def run_all(
-    jobs: list[tuple[str, int]],
-    run: Callable[[str, int], dict],
-    n_parallel: int,
-    on_done: Callable[[list[dict]], None] = lambda results: None,
-) -> tuple[list[dict], list[str]]:
-    """Runs ``run(method, seed)`` for every job, ``n_parallel`` at a time.
-
-    Args:
-        jobs: ``(method, seed)`` pairs.
-        run: One run; a ``RuntimeError`` (a failed command) is recorded and the others go on.
-        n_parallel: Runs side by side.
-        on_done: Called with the finished results (in job order) after each run.
-
-    Returns:
-        The results in job order (failed runs left out) and the failure messages.
-    """
-    done: dict[int, dict] = {}
-    failures: list[str] = []
-    lock = Lock()
-
-    def one(i: int) -> None:
-        try:
-            r = run(*jobs[i])
-        except RuntimeError as e:
-            logger.error("run %s failed: %s", jobs[i], e)
-            with lock:
-                failures.append(f"{jobs[i]}: {e}")
-            return
-        with lock:
-            done[i] = r
-            on_done([done[k] for k in sorted(done)])
-
-    with ThreadPoolExecutor(max_workers=max(1, n_parallel)) as pool:
-        list(pool.map(one, range(len(jobs))))
-    return [done[k] for k in sorted(done)], failures
-
-
 def finished_results(cfg: BenchConfig, target: Dataset, work: Path) -> list[dict]:
     """The results of the config's runs that have a ``result.json`` (``--report-only``), in job order."""
     out = []
@@ -868,7 +829,7 @@ def main(argv: list[str] | None = None) -> int:
         run = lambda method, seed: run_method(  # noqa: E731
             cfg, method, seed, target, work, args.rerun, prior.method
         )
-        results, failures = run_all(job_list(cfg), run, cfg.jobs, report)
+        results, failures = run_parallel(job_list(cfg), run, cfg.jobs, report)
     priors = [d for d in datasets if d.role == "prior"]
     sweep = retrieval_sweep(cfg, prior, target, priors, work, run=not args.report_only)
     notes.append(f"Wall time of this invocation: {time.time() - t0:.0f} s.")

@@ -9,6 +9,7 @@ import pytest
 
 from benchmarks import policy_benchmark as pb
 from benchmarks import prior_experiment as pe
+from benchmarks.common import run_parallel
 
 _CONFIG = Path(pe.__file__).resolve().parent.parent / "configs" / "benchmark" / "prior.json"
 
@@ -251,7 +252,7 @@ def test_sweep_table_lists_what_each_source_gave_per_delta():
     assert "| 0.9 | p2 | – | 0 |" in table  # a prior that gave nothing: one line naming it
 
 
-def test_run_all_keeps_job_order_and_records_failures():
+def test_run_parallel_keeps_job_order_and_records_failures():
     jobs = [("bc_exp", 0), ("sbr_prior", 0), ("bc_exp", 1)]
     seen = []
 
@@ -260,7 +261,7 @@ def test_run_all_keeps_job_order_and_records_failures():
             raise RuntimeError("command failed: unknown flag --prior-repo-id")
         return {"method": method, "seed": seed}
 
-    results, failures = pe.run_all(jobs, run, 2, seen.append)
+    results, failures = run_parallel(jobs, run, 2, seen.append)
     assert results == [{"method": "bc_exp", "seed": 0}, {"method": "bc_exp", "seed": 1}]
     assert len(failures) == 1 and "--prior-repo-id" in failures[0] and len(seen) == 2
     assert pe.job_list(pb.BenchConfig(seeds=[0, 1], methods=["a", "b"])) == [
