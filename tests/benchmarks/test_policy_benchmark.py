@@ -152,6 +152,7 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
         "v2",
         "v2_pilot",
         "v2_ne10",
+        "v2_long",
     ],
 )
 def test_every_benchmark_config_loads(name):
