@@ -198,7 +198,10 @@ def choose_by_holdout(
         pred = np.concatenate([states[0][held], np.ones((int(held.sum()), 1))], axis=1) @ coef
         scores[float(delta)] = float(np.mean((pred - actions[0][held]) ** 2))
         counts[str(delta)] = result.num_retrieved
-    best = min(scores, key=lambda d: (scores[d], -d))  # ties: the larger δ, which retrieves less
+    # A candidate that retrieves nothing would leave nothing to write (its score is BC on the experts
+    # alone): it is chosen only when every candidate retrieves nothing.
+    eligible = [d for d in scores if counts[str(d)] > 0] or list(scores)
+    best = min(eligible, key=lambda d: (scores[d], -d))  # ties: the larger δ, which retrieves less
     d_min, d_max = imperfect_distance_range(latents[0], latents[1])
     details = {"held_out_episodes": sorted(int(e) for e in np.unique(episodes[0][held])), "retrieved": counts}
     return DeltaChoice(best, "holdout", scores, d_max - best * (d_max - d_min), details)

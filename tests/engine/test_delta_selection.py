@@ -86,6 +86,24 @@ def test_holdout_scores_every_candidate_and_keeps_the_best():
     assert again.delta == choice.delta and again.details == choice.details
 
 
+def test_holdout_does_not_choose_a_delta_that_retrieves_nothing():
+    """Retrieving nothing scores as BC on the experts alone, which wins when the imperfect actions are all
+    wrong; such a δ would make the run fail with nothing to write, so the best δ that retrieves is kept."""
+    rng = np.random.default_rng(0)
+    z_e = np.concatenate([np.c_[np.linspace(5, 10, 20), rng.normal(0, 0.05, 20)] for _ in range(4)])
+    approach = np.c_[np.linspace(0, 5, 20), rng.normal(0, 0.05, 20)]  # reaches the experts, wrong actions
+    far = np.c_[np.linspace(-30, -20, 20), rng.normal(0, 0.05, 20)]
+    z_o = np.concatenate([approach, far])
+    a_e, a_o = np.ones((80, 1)), -np.ones((40, 1))
+    episodes = (np.repeat(np.arange(4), 20), np.repeat([10, 11], 20))
+    config = AutoDeltaConfig(criterion="holdout", candidates=(0.5, 0.9, 0.99))
+    choice = choose_by_holdout((z_e, z_o), (z_e, z_o), (a_e, a_o), episodes, SearchConfig(k=5), config)
+    retrieved = choice.details["retrieved"]
+    assert retrieved["0.5"] == 0 and choice.scores[0.5] == min(choice.scores.values())  # the trap is set
+    assert retrieved[str(choice.delta)] > 0
+    assert choice.scores[choice.delta] == min(s for d, s in choice.scores.items() if retrieved[str(d)] > 0)
+
+
 @pytest.mark.parametrize(
     "overrides", [{"criterion": "x"}, {"quantile": 1.0}, {"candidates": (1.0,)}, {"holdout_fraction": 0}]
 )
