@@ -93,15 +93,18 @@ def mean_se(values: list[float]) -> tuple[float, float | None]:
     return float(arr.mean()), float(arr.std(ddof=1) / math.sqrt(len(arr)))
 
 
+def gap_se(a: list[float], b: list[float]) -> tuple[float, float | None]:
+    """mean(a) - mean(b) and its standard error sqrt(se_a² + se_b²) (None when either has one value)."""
+    (ma, sa), (mb, sb) = mean_se(a), mean_se(b)
+    return ma - mb, None if sa is None or sb is None else math.sqrt(sa**2 + sb**2)
+
+
 def compare(a: list[float], b: list[float]) -> str:
     """Verdict on mean(a) - mean(b): 'better' / 'worse' when the gap is at least two standard errors of the
     difference (sqrt(se_a² + se_b²)), 'no difference' under that, 'n/a' without standard errors."""
-    ma, sa = mean_se(a)
-    mb, sb = mean_se(b)
-    if sa is None or sb is None:
+    gap, se = gap_se(a, b)
+    if se is None:
         return "n/a (1 seed)"
-    gap = ma - mb
-    se = math.sqrt(sa**2 + sb**2)
     if se == 0:
         return "no difference" if gap == 0 else ("better" if gap > 0 else "worse")
     if abs(gap) < 2 * se:
@@ -210,9 +213,8 @@ class BenchConfig:
     batch_size: int = 64
     policy_args: list[str] = field(default_factory=list)  # e.g. ["--policy.n_layers=4"]
     eval_episodes: int = 50
-    eval_batch_size: int = (
-        1  # lerobot-eval --eval.batch_size (envs stepped together; same seeds, same states)
-    )
+    # lerobot-eval --eval.batch_size: envs stepped together (same seeds, so the same initial states)
+    eval_batch_size: int = 1
     device: str = "cpu"
     # N_e sweep (paper Table III): BC-exp and SBR on one task with 5/10/20 experts, fixed imperfect set.
     sweep_task: str | None = "pick-place-v3"
@@ -495,14 +497,16 @@ def per_seed_means(results: list[dict], method: str, tasks: list[str]) -> list[f
 COMPARED = ("bc_exp", "bc_all", "ilid")
 
 
-def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
-    def vals(task, method):
-        return [r["success"] for r in results if r["task"] == task and r["method"] == method]
+def successes(results: list[dict], task: str, method: str) -> list[float]:
+    """The success rates of ``method``'s runs on ``task``, one per seed."""
+    return [r["success"] for r in results if r["task"] == task and r["method"] == method]
 
+
+def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
     header = ["method", *tasks, "mean over tasks", *(f"vs {LABELS[o]}" for o in COMPARED)]
     lines = [markdown_row(header), markdown_rule(len(header))]
     for m in methods:
-        cells = [fmt_mean_se(vals(t, m)) for t in tasks]
+        cells = [fmt_mean_se(successes(results, t, m)) for t in tasks]
         mine = per_seed_means(results, m, tasks)
         vs = []
         for o in COMPARED:
@@ -515,10 +519,10 @@ def success_table(results: list[dict], tasks: list[str], methods: list[str]) -> 
 
 def gap_cell(a: list[float], b: list[float]) -> str:
     """``+10.0 ± 3.7 better``: mean(a) - mean(b), the SE of the gap and :func:`compare`'s verdict."""
-    (ma, sa), (mb, sb) = mean_se(a), mean_se(b)
-    if sa is None or sb is None:
-        return "–" if not a or not b else f"{ma - mb:+.1f} (1 seed)"
-    return f"{ma - mb:+.1f} ± {math.sqrt(sa**2 + sb**2):.1f} {compare(a, b)}"
+    if not a or not b:
+        return "–"
+    gap, se = gap_se(a, b)
+    return f"{gap:+.1f} (1 seed)" if se is None else f"{gap:+.1f} ± {se:.1f} {compare(a, b)}"
 
 
 def per_task_table(
@@ -526,13 +530,17 @@ def per_task_table(
 ) -> list[str]:
     """Per task, each method's gap to ``base`` (the per-task verdicts the mean-over-tasks table hides)."""
 
-    def vals(task, method):
-        return [r["success"] for r in results if r["task"] == task and r["method"] == method]
-
     lines = [markdown_row(["method", *tasks]), markdown_rule(len(tasks) + 1)]
     for m in methods:
         if m != base:
-            lines.append(markdown_row([LABELS[m], *(gap_cell(vals(t, m), vals(t, base)) for t in tasks)]))
+            lines.append(
+                markdown_row(
+                    [
+                        LABELS[m],
+                        *(gap_cell(successes(results, t, m), successes(results, t, base)) for t in tasks),
+                    ]
+                )
+            )
     return lines
 
 
