@@ -215,6 +215,7 @@ class BenchConfig:
     eval_episodes: int = 50
     # lerobot-eval --eval.batch_size: envs stepped together (same seeds, so the same initial states)
     eval_batch_size: int = 1
+    eval_seed: int = 1000  # lerobot-eval --seed (its default): episode i starts from seed eval_seed + i
     device: str = "cpu"
     # N_e sweep (paper Table III): BC-exp and SBR on one task with 5/10/20 experts, fixed imperfect set.
     sweep_task: str | None = "pick-place-v3"
@@ -382,7 +383,7 @@ def evaluate(cfg, ckpt, task, run_dir) -> tuple[float, float]:
             shutil.rmtree(out)
         cmd = [str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=sbr_metaworld"]
         cmd += [f"--env.task={task}", f"--eval.n_episodes={cfg.eval_episodes}"]
-        cmd += [f"--eval.batch_size={cfg.eval_batch_size}"]
+        cmd += [f"--eval.batch_size={cfg.eval_batch_size}", f"--seed={cfg.eval_seed}"]
         cmd += [f"--policy.device={cfg.device}", f"--output_dir={out}"]
         if cfg.image_size == 0:
             cmd += ["--env.cameras=none"]

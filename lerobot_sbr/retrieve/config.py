@@ -238,6 +238,16 @@ class RetrieveOptions:
             "expert actions on the states (exp(-residual² / 2σ²), σ² the experts' own); not in the paper.",
         ),
     )
+    max_retrieved_share: float = _option(
+        1.0,
+        Flag(
+            "--max-retrieved-share",
+            SEARCH,
+            "Largest share of the total sbr.weight the retrieved frames may carry, in (0, 1]: above it every "
+            "retrieved weight is scaled by one factor (0.5: they weigh at most as much as the experts); 1 "
+            "keeps the paper's weights. Not in the paper.",
+        ),
+    )
     context_before: int = _option(
         0,
         Flag(
@@ -412,6 +422,7 @@ class RetrieveOptions:
             raise SBRError(f"Unknown --encoder {self.encoder!r}; choose one of {', '.join(ENCODER_MODES)}.")
         self.world_model.validate()
         self._validate_numbers()
+        self._validate_share()
         if self.context_before < 0 or self.context_after < 0:
             raise SBRError("--context-before and --context-after must be >= 0.")
         if self.expert_root and not self.expert_repo_id:
@@ -424,6 +435,20 @@ class RetrieveOptions:
             )
         self._validate_expert_root()
         self._validate_priors()
+
+    def _validate_share(self) -> None:
+        """Checks ``--max-retrieved-share``: in (0, 1], and only where the policy reads the weights."""
+        share = self.max_retrieved_share
+        if not 0 < share <= 1:
+            raise SBRError(
+                f"--max-retrieved-share must be in (0, 1], got {share}; 1 (the default) keeps the paper's "
+                "weights, 0.5 lets the retrieved frames weigh at most as much as the experts."
+            )
+        if share < 1 and self.for_unweighted_policy:
+            raise SBRError(
+                "--max-retrieved-share scales sbr.weight, which a policy trained with "
+                "--for-unweighted-policy ignores; drop one of the two."
+            )
 
     def _validate_priors(self) -> None:
         """Checks the prior flags: one root per repo id, each prior another dataset, the maps well-formed."""

@@ -41,6 +41,7 @@ from lerobot_sbr.engine.delta_selection import (
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
+from lerobot_sbr.engine.weight_share import cap_retrieved_share, retrieved_share
 from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
@@ -351,6 +352,7 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "search": opts.search,
         "search_backend": opts.search_backend,
         "action_agreement": opts.action_agreement,
+        "max_retrieved_share": opts.max_retrieved_share,
         "method": opts.method,
         "encoder": opts.encoder if opts.method == "sbr" else None,
         "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
@@ -394,6 +396,7 @@ def handle_output_episodes(
     """
     _check_retrieved(result, opts)
     _apply_action_agreement(pool, result, opts)
+    _apply_share_cap(pool, result, opts)
     names = pool.source_names
     experts = pool.experts
     episodes = []
@@ -475,6 +478,31 @@ def _apply_action_agreement(pool: Pool, result: SearchResult, opts: RetrieveOpti
     )
 
 
+def _retrieved_weight_share(episodes: list[OutputEpisode]) -> float:
+    """The retrieved frames' share of the output's total ``sbr.weight`` (their share of the policy's loss)."""
+    total = {
+        kind: sum(float(e.weights.sum(dtype=np.float64)) for e in episodes if e.kind == kind)
+        for kind in ("expert", "retrieved")
+    }
+    return retrieved_share(total["retrieved"], total["expert"])
+
+
+def _apply_share_cap(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> None:
+    """With ``--max-retrieved-share`` below 1, scales ``result.weight`` so the retrieved frames carry at
+    most that share of the total weight (the expert frames weigh 1 each)."""
+    if opts.max_retrieved_share >= 1:
+        return
+    expert_weight = float(sum(pool.experts.episode_lengths[ep] for ep in pool.expert_episodes))
+    result.weight, factor = cap_retrieved_share(result.weight, expert_weight, opts.max_retrieved_share)
+    logger.info(
+        "--max-retrieved-share %.2f: retrieved weights x %.3f (%.0f retrieved vs %.0f expert weight)",
+        opts.max_retrieved_share,
+        factor,
+        float(result.weight.sum(dtype=np.float64)),
+        expert_weight,
+    )
+
+
 def _add_output_to_report(
     report: RetrievalReport,
     pool: Pool,
@@ -512,6 +540,7 @@ def _add_output_to_report(
         "weighted_policies": list(WEIGHTED_POLICIES),
         "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
         "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
+        "retrieved_weight_share": round(_retrieved_weight_share(episodes), 4),
     }
     if opts.for_unweighted_policy:
         report.output["unweighted_cost"] = (
