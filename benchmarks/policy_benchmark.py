@@ -674,7 +674,23 @@ def report_head(cfg: BenchConfig, results: list[dict], tasks: list[str], command
         f"image size {cfg.image_size} (0 = state only), "
         f"{cfg.train_steps} training steps at batch {cfg.batch_size}, policy flags {cfg.policy_args}, "
         f"retrieve flags {cfg.retrieve_args} (defaults otherwise), {cfg.eval_episodes} eval episodes "
-        "(lerobot-eval seed 1000, identical initial states for every method).",
+        f"(lerobot-eval seed {cfg.eval_seed}, identical initial states for every method).",
+        "",
+    ]
+
+
+def restored_lines(results: list[dict]) -> list[str]:
+    """Which runs came from ``--restore-from`` files (measured when and where those were written)."""
+    sources: dict[str, int] = {}
+    for r in results:
+        if "restored_from" in r:
+            sources[r["restored_from"]] = sources.get(r["restored_from"], 0) + 1
+    if not sources:
+        return []
+    parts = [f"{n} from `{path}`" for path, n in sources.items()]
+    return [
+        f"Restored runs ({', '.join(parts)}): measured when those files were written (their versions block "
+        "gives the commit and machine); the other runs were measured by this grid's own invocations.",
         "",
     ]
 
@@ -717,6 +733,7 @@ def write_report(
         lines += sweep_table(cfg, sweep)
     lines += ["## Time per run (seconds, wall, this machine)", "", *timing_table(results + sweep), ""]
     lines += [f"Total wall time of this invocation: {wall:.0f} s.", ""]
+    lines += restored_lines(results + sweep)
     if notes:
         lines += ["## Notes", "", *notes, ""]
     if has_plot:
@@ -753,6 +770,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="Run nothing: write the report from the grid's finished runs (those with a result.json).",
     )
     p.add_argument("--note", action="append", default=[], help="Line added to the report's notes.")
+    p.add_argument(
+        "--restore-from",
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="A results JSON of this config (benchmarks/results/policy_benchmark_<name>.json): its runs "
+        "become the work folder's cached result.json where none exists, so a new checkout re-reports the "
+        "committed runs beside new ones without repeating them.",
+    )
     p.add_argument(
         "--diagnose",
         metavar="RUN_DIR",
@@ -819,6 +845,45 @@ def sweep_sources(
     return sources
 
 
+# BenchConfig fields that decide what a run measures: a results JSON is restored only where they agree.
+RUN_DEFINING_KEYS = (
+    "n_expert", "n_imperfect", "data_seed", "mix", "image_size", "cameras", "image_features",
+    "retrieve_args", "train_steps", "batch_size", "policy_args", "eval_episodes", "eval_seed", "device",
+)  # fmt: skip
+
+
+def restore_runs(cfg: BenchConfig, jobs: list[tuple[str, tuple]], work: Path, path: Path) -> int:
+    """Writes the runs of results JSON ``path`` that ``jobs`` holds as their cached ``result.json`` (marked
+    ``restored_from``), where the work folder has none. Returns how many it wrote.
+
+    Raises:
+        SystemExit: The JSON's config differs from ``cfg`` in a key that changes what a run measures, or in
+            the retrieve flags of a method it would restore.
+    """
+    saved = json.loads(path.read_text())
+    old = saved["config"]
+    defaults = BenchConfig()
+    differ = [k for k in RUN_DEFINING_KEYS if old.get(k, getattr(defaults, k)) != getattr(cfg, k)]
+    if differ:
+        raise SystemExit(
+            f"--restore-from {path}: its config differs in {differ}; these runs measure another grid."
+        )
+    wanted = {run_key(a) for _, a in jobs}
+    written = 0
+    for result in saved["results"] + (saved.get("sweep") or []):
+        key = (result["task"], result["method"], result["seed"], result["n_expert"])
+        result_file = run_dir_of(work, *key) / "result.json"
+        if key not in wanted or result_file.exists():
+            continue
+        flags = old.get("method_variants", {}).get(key[1])
+        if flags is not None and flags != RETRIEVAL_METHODS.get(key[1]):
+            raise SystemExit(f"--restore-from {path}: method {key[1]!r} had other retrieve flags ({flags}).")
+        result_file.parent.mkdir(parents=True, exist_ok=True)
+        result_file.write_text(json.dumps({**result, "restored_from": str(path)}, indent=2))
+        written += 1
+    return written
+
+
 def job_list(
     cfg: BenchConfig, data: dict[str, Path], sweep: list[tuple[int, Path, str]], work: Path, rerun: bool
 ) -> list[tuple[str, tuple]]:
@@ -855,6 +920,10 @@ def main(argv: list[str] | None = None) -> int:
     for task in cfg.tasks:
         data[task] = make_data(cfg, task, work, generate=not args.report_only)[0]
     jobs = job_list(cfg, data, sweep_sources(cfg, data, work, args.report_only), work, args.rerun)
+    for path in args.restore_from:
+        print(
+            f"--restore-from {path}: {restore_runs(cfg, jobs, work, Path(path))} run(s) restored", flush=True
+        )
     if args.report_only:
         jobs = [(k, a) for k, a in jobs if (run_dir_of(work, *run_key(a)) / "result.json").exists()]
         print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)

@@ -1,5 +1,6 @@
 """Fast checks of the policy benchmark's pure functions (no training, no simulator)."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -153,6 +154,7 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
         "v2_pilot",
         "v2_ne10",
         "v2_long",
+        "v2_share_tune",
     ],
 )
 def test_every_benchmark_config_loads(name):
@@ -196,3 +198,60 @@ def test_eval_batch_size_reaches_lerobot_eval(tmp_path, monkeypatch):
     cfg = pb.BenchConfig(eval_episodes=50, eval_batch_size=10)
     assert pb.evaluate(cfg, tmp_path / "ckpt", "push-v3", tmp_path / "run") == (30.0, 1.0)
     assert "--eval.batch_size=10" in seen[0] and "--eval.n_episodes=50" in seen[0]
+
+
+def _saved_results(path, **config):
+    runs = [
+        {
+            "task": "push-v3",
+            "method": m,
+            "seed": 0,
+            "n_expert": 20,
+            "success": v,
+            "retrieve_s": 0,
+            "train_s": 1,
+            "eval_s": 1,
+        }
+        for m, v in (("bc_exp", 40.0), ("ilid", 30.0))
+    ]
+    saved_config = {**dataclasses.asdict(pb.BenchConfig()), **config}
+    path.write_text(json.dumps({"config": saved_config, "results": runs}))
+
+
+def test_restore_from_reports_committed_runs_without_running_them(tmp_path, monkeypatch):
+    monkeypatch.setattr(pb, "run_cmd", lambda *a, **k: pytest.fail("a restored run ran a command"))
+    saved, work, out = tmp_path / "saved.json", tmp_path / "work", tmp_path / "results"
+    _saved_results(saved)
+    kept = pb.run_dir_of(work, "push-v3", "ilid", 0, 20)
+    kept.mkdir(parents=True)
+    (kept / "result.json").write_text(
+        json.dumps(
+            {
+                "task": "push-v3",
+                "method": "ilid",
+                "seed": 0,
+                "n_expert": 20,
+                "success": 55.0,
+                "retrieve_s": 0,
+                "train_s": 1,
+                "eval_s": 1,
+            }
+        )
+    )
+    argv = ["--tasks", "push-v3", "--seeds", "0", "--methods", "bc_exp", "ilid", "--work-dir", str(work)]
+    assert pb.main([*argv, "--results-dir", str(out), "--report-only", "--restore-from", str(saved)]) == 0
+    restored = json.loads((pb.run_dir_of(work, "push-v3", "bc_exp", 0, 20) / "result.json").read_text())
+    assert restored["success"] == 40.0 and restored["restored_from"] == str(saved)
+    report = (out / "policy_benchmark_state.md").read_text()
+    assert "| BC-exp | 40.0 |" in report and "| ILID-style | 55.0 |" in report  # a run of its own is kept
+    assert f"Restored runs (1 from `{saved}`)" in report
+
+
+def test_restore_from_another_grid_is_refused(tmp_path):
+    saved = tmp_path / "saved.json"
+    _saved_results(saved, train_steps=123)
+    cfg = pb.BenchConfig(tasks=["push-v3"], seeds=[0], methods=["bc_exp"])
+    jobs = pb.job_list(cfg, {"push-v3": tmp_path}, [], tmp_path, False)
+    with pytest.raises(SystemExit, match="differs in \\['train_steps'\\]"):
+        pb.restore_runs(cfg, jobs, tmp_path / "work", saved)
+    assert not (tmp_path / "work").exists()
