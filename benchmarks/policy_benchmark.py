@@ -596,7 +596,8 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     except ImportError:
         print("matplotlib not installed: no plot (pip install matplotlib)")
         return False
-    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(tasks) * max(1, len(methods)) / 3, 3.6))
+    # Bars narrow instead of the figure widening past 16 in; the legend goes below, in columns.
+    fig, ax = plt.subplots(figsize=(min(16.0, 2.2 + 1.6 * len(tasks) * max(1, len(methods)) / 3), 4.2))
     width = 0.8 / max(1, len(methods))
     for j, m in enumerate(methods):
         means, ses = [], []
@@ -612,7 +613,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(4, max(1, len(methods))))
     ax.set_title("baku_sbr success (mean ± SE over seeds; dots: seeds)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
