@@ -155,6 +155,7 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
         "v2_ne10",
         "v2_long",
         "v2_share_tune",
+        "v2_pixel",
     ],
 )
 def test_every_benchmark_config_loads(name):
