@@ -730,10 +730,15 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
         f"{outcome.num_imperfect_frames} frames."
     ]
     lines += _delta_choice_lines(outcome.report.delta_selection)
-    lines.append(f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7}  retrieved per step")
+    lines.append(
+        f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7} {'weight share':>12}  "
+        "retrieved per step"
+    )
     for delta, r in outcome.results.items():
+        share = retrieved_share(float(r.weight.sum(dtype=np.float64)), float(outcome.num_expert_frames))
         lines.append(
-            f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d}  {r.counts}"
+            f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d} "
+            f"{share:>12.0%}  {r.counts}"
         )
     if outcome.output_root is not None:
         out = outcome.report["output"]
@@ -754,6 +759,10 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
             f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"
         )
         lines.append(weights_line(out.get("flavour") == "unweighted"))
+        lines.append(
+            f"The retrieved frames carry {out['retrieved_weight_share']:.0%} of the total sbr.weight "
+            "(--max-retrieved-share caps it)."
+        )
         policy = "act" if out.get("flavour") == "unweighted" else "act_sbr"
         lines.append(
             f"Next: lerobot-train --dataset.repo_id={outcome.output_repo_id} "
