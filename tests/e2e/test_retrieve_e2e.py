@@ -308,14 +308,15 @@ def test_dry_run_prints_one_row_per_delta(toy_video, main_run, camera_args):
     assert proc.returncode == 0, proc.stderr
     rows = {}
     for line in proc.stdout.splitlines():
-        parts = line.split(maxsplit=4)
+        parts = line.split(maxsplit=5)  # delta, radius, expert-like, total, weight share, per step
         try:
-            rows[float(parts[0])] = [int(parts[2]), int(parts[3]), json.loads(parts[4])]
+            share = float(parts[4].removesuffix("%"))
+            rows[float(parts[0])] = [int(parts[2]), int(parts[3]), json.loads(parts[5]), share]
         except (ValueError, IndexError):
             continue
     assert sorted(rows) == [0.9, 0.95, 0.99]
-    for _expert_like, total, per_step in rows.values():
-        assert total == sum(per_step)
+    for _expert_like, total, per_step, share in rows.values():
+        assert total == sum(per_step) and 0 <= share <= 100 and (share > 0) == (total > 0)
     assert rows[0.9][1] > 0
     assert rows[0.9][2] == main_run.report["search"][str(MAIN_DELTA)]["retrieved_per_step"]
     assert "Wrote" not in proc.stdout
