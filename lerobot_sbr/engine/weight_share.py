@@ -19,6 +19,16 @@ def retrieved_share(retrieved_weight: float, expert_weight: float) -> float:
     return retrieved_weight / total if total > 0 else 0.0
 
 
+def check_max_share(max_share: float) -> None:
+    """Raises :class:`ParameterError` (``max_retrieved_share``) unless ``max_share`` is in (0, 1]."""
+    if not 0 < max_share <= 1:
+        raise ParameterError(
+            "max_retrieved_share",
+            f"max_retrieved_share must be in (0, 1], got {max_share}; 1 keeps the paper's weights, 0.5 lets "
+            "the retrieved frames weigh at most as much as the experts.",
+        )
+
+
 def cap_retrieved_share(
     weight: np.ndarray, expert_weight: float, max_share: float
 ) -> tuple[np.ndarray, float]:
@@ -36,12 +46,7 @@ def cap_retrieved_share(
     Raises:
         ParameterError: ``max_share`` outside (0, 1].
     """
-    if not 0 < max_share <= 1:
-        raise ParameterError(
-            "max_retrieved_share",
-            f"max_retrieved_share must be in (0, 1], got {max_share}; 1 keeps the paper's weights, 0.5 lets "
-            "the retrieved frames weigh at most as much as the experts.",
-        )
+    check_max_share(max_share)
     weight = np.asarray(weight, np.float32)
     retrieved = float(weight.sum(dtype=np.float64))
     if max_share == 1 or retrieved_share(retrieved, expert_weight) <= max_share:

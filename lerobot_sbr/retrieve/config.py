@@ -25,6 +25,7 @@ from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.engine.delta_selection import CRITERIA
 from lerobot_sbr.engine.ilid import IlidConfig
 from lerobot_sbr.engine.search import SEARCH_BACKENDS, SEARCH_MODES, SearchConfig
+from lerobot_sbr.engine.weight_share import check_max_share
 from lerobot_sbr.engine.world_model_training import ENCODER_MODES, WorldModelConfig
 from lerobot_sbr.errors import SBRError
 
@@ -438,13 +439,8 @@ class RetrieveOptions:
 
     def _validate_share(self) -> None:
         """Checks ``--max-retrieved-share``: in (0, 1], and only where the policy reads the weights."""
-        share = self.max_retrieved_share
-        if not 0 < share <= 1:
-            raise SBRError(
-                f"--max-retrieved-share must be in (0, 1], got {share}; 1 (the default) keeps the paper's "
-                "weights, 0.5 lets the retrieved frames weigh at most as much as the experts."
-            )
-        if share < 1 and self.for_unweighted_policy:
+        check_max_share(self.max_retrieved_share)
+        if self.max_retrieved_share < 1 and self.for_unweighted_policy:
             raise SBRError(
                 "--max-retrieved-share scales sbr.weight, which a policy trained with "
                 "--for-unweighted-policy ignores; drop one of the two."
