@@ -478,21 +478,12 @@ def _apply_action_agreement(pool: Pool, result: SearchResult, opts: RetrieveOpti
     )
 
 
-def _retrieved_weight_share(episodes: list[OutputEpisode]) -> float:
-    """The retrieved frames' share of the output's total ``sbr.weight`` (their share of the policy's loss)."""
-    total = {
-        kind: sum(float(e.weights.sum(dtype=np.float64)) for e in episodes if e.kind == kind)
-        for kind in ("expert", "retrieved")
-    }
-    return retrieved_share(total["retrieved"], total["expert"])
-
-
 def _apply_share_cap(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> None:
     """With ``--max-retrieved-share`` below 1, scales ``result.weight`` so the retrieved frames carry at
     most that share of the total weight (the expert frames weigh 1 each)."""
     if opts.max_retrieved_share >= 1:
         return
-    expert_weight = float(sum(pool.experts.episode_lengths[ep] for ep in pool.expert_episodes))
+    expert_weight = float(len(pool.expert_rows))  # expert frames weigh 1 each
     result.weight, factor = cap_retrieved_share(result.weight, expert_weight, opts.max_retrieved_share)
     logger.info(
         "--max-retrieved-share %.2f: retrieved weights x %.3f (%.0f retrieved vs %.0f expert weight)",
@@ -540,7 +531,9 @@ def _add_output_to_report(
         "weighted_policies": list(WEIGHTED_POLICIES),
         "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
         "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
-        "retrieved_weight_share": round(_retrieved_weight_share(episodes), 4),
+        "retrieved_weight_share": round(
+            retrieved_share(float(result.weight.sum(dtype=np.float64)), float(len(pool.expert_rows))), 4
+        ),
     }
     if opts.for_unweighted_policy:
         report.output["unweighted_cost"] = (
