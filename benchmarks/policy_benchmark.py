@@ -545,6 +545,40 @@ def per_task_table(
     return lines
 
 
+def delta_flag(method: str) -> tuple[str, str] | None:
+    """(encoder, δ) of a retrieval method whose flags set only the encoder and δ (δ "default" when unset);
+    None for any other method (ILID-style, action agreement, ...)."""
+    flags = RETRIEVAL_METHODS.get(method)
+    if flags is None or len(flags) % 2 or not set(flags[::2]) <= {"--encoder", "--delta"}:
+        return None
+    values = dict(zip(flags[::2], flags[1::2], strict=True))
+    return values.get("--encoder", "world_model"), values.get("--delta", "default")
+
+
+def delta_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
+    """Per task, each ``--delta auto`` method against the best fixed δ of the same encoder (the fixed δ
+    with the highest mean success there), with the SE of the gap and :func:`compare`'s verdict."""
+    kinds = {m: delta_flag(m) for m in methods}
+    auto = [m for m, k in kinds.items() if k and k[1] == "auto"]
+    lines = []
+    for a in auto:
+        fixed = [m for m, k in kinds.items() if k and k[0] == kinds[a][0] and k[1] != "auto"]
+        for t in tasks:
+            ran = [m for m in fixed if successes(results, t, m)]
+            if not ran or not successes(results, t, a):
+                continue
+            best = max(ran, key=lambda m: np.mean(successes(results, t, m)))
+            mine, top = successes(results, t, a), successes(results, t, best)
+            deltas = sorted({r["retrieval"]["delta"] for r in results if r["task"] == t and r["method"] == a})
+            chose = ", ".join(f"{d:g}" for d in deltas)
+            row = [LABELS[a], t, f"{LABELS[best]}: {fmt_mean_se(top)}", fmt_mean_se(mine), chose]
+            lines.append(markdown_row([*row, gap_cell(mine, top)]))
+    if not lines:
+        return []
+    header = ["auto method", "task", "best fixed δ (mean ± SE)", "auto", "δ auto chose", "gap to best"]
+    return [markdown_row(header), markdown_rule(len(header)), *lines]
+
+
 def defined_precisions(retrievals: list[dict]) -> list[float]:
     """The runs' precisions, leaving out runs that retrieved nothing (precision NaN)."""
     return [x["precision"] for x in retrievals if not math.isnan(x["precision"])]
@@ -730,6 +764,8 @@ def write_report(
         *retrieval_table(results, tasks, methods),
         "",
     ]
+    if deltas := delta_table(results, tasks, methods):
+        lines += ["## `--delta auto` against the best fixed δ, per task", "", *deltas, ""]
     if sweep:
         lines += sweep_table(cfg, sweep)
     lines += ["## Time per run (seconds, wall, this machine)", "", *timing_table(results + sweep), ""]

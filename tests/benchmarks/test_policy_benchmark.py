@@ -77,6 +77,38 @@ def test_tables_render():
     assert "| SBR (world model) | +50.0 ± 7.1 better |" in gaps and "| BC-exp |" not in gaps
 
 
+def test_delta_table_compares_auto_with_the_best_fixed_delta_of_its_encoder(monkeypatch):
+    variants = {
+        "auto": ["--encoder", "world_model", "--delta", "auto"],
+        "d0.9": ["--encoder", "world_model", "--delta", "0.9"],
+        "none_d0.5": ["--encoder", "none", "--delta", "0.5"],
+        "agree": ["--encoder", "world_model", "--action-agreement"],
+    }
+    for name, flags in variants.items():
+        monkeypatch.setitem(pb.RETRIEVAL_METHODS, name, flags)
+        monkeypatch.setitem(pb.LABELS, name, name)
+    runs = {
+        "sbr_world_model": ([20, 30], 0.95),
+        "d0.9": ([40, 50], 0.9),
+        "none_d0.5": ([90, 100], 0.5),
+        "agree": ([80, 90], 0.95),
+        "ilid": ([70, 80], 0.0),
+        "auto": ([30, 34], 0.99),
+    }
+    results = [
+        {"task": "t", "method": m, "seed": s, "success": v, "retrieval": {"delta": d}}
+        for m, (vals, d) in runs.items()
+        for s, v in enumerate(vals)
+    ]
+    assert pb.delta_flag("sbr_world_model") == ("world_model", "default")
+    assert pb.delta_flag("ilid") is None and pb.delta_flag("agree") is None
+    table = pb.delta_table(results, ["t"], list(runs))
+    # best fixed δ of the world model: d0.9 (45), not none_d0.5 (another encoder) nor agree (another rule)
+    assert table[2] == "| auto | t | d0.9: 45.0 ± 5.0 | 32.0 ± 2.0 | 0.99 | -13.0 ± 5.4 worse |"
+    assert len(table) == 3
+    assert pb.delta_table(results, ["t"], ["sbr_world_model", "d0.9"]) == []
+
+
 def test_gap_cell_with_one_seed_or_none():
     assert pb.gap_cell([30.0], [10.0]) == "+20.0 (1 seed)"
     assert pb.gap_cell([], [10.0, 20.0]) == "–"
