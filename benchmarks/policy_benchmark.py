@@ -43,7 +43,7 @@ import shlex
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script: the repository root holds the `benchmarks` package
@@ -54,6 +54,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import markdown_row, markdown_rule, run_parallel, set_env_defaults  # noqa: E402
 from lerobot_sbr.constants import REPORT_NAME  # noqa: E402
 from lerobot_sbr.datasets.retrieval_output import RetrievalArrays, RetrievalReport  # noqa: E402
+from lerobot_sbr.retrieve.config import RetrieveOptions  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import LABELS_FILE  # noqa: E402
 from lerobot_sbr.versions import package_versions  # noqa: E402
 
@@ -552,7 +553,8 @@ def delta_flag(method: str) -> tuple[str, str] | None:
     if flags is None or len(flags) % 2 or not set(flags[::2]) <= {"--encoder", "--delta"}:
         return None
     values = dict(zip(flags[::2], flags[1::2], strict=True))
-    return values.get("--encoder", "world_model"), values.get("--delta", "default")
+    default_encoder = next(f.default for f in fields(RetrieveOptions) if f.name == "encoder")
+    return values.get("--encoder", default_encoder), values.get("--delta", "default")
 
 
 def delta_table(results: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
