@@ -19,6 +19,11 @@ def retrieved_share(retrieved_weight: float, expert_weight: float) -> float:
     return retrieved_weight / total if total > 0 else 0.0
 
 
+def weight_share(weight: np.ndarray, num_expert_frames: int) -> float:
+    """:func:`retrieved_share` of a search's retrieved weights beside expert frames of weight 1 each."""
+    return retrieved_share(float(np.asarray(weight).sum(dtype=np.float64)), float(num_expert_frames))
+
+
 def check_max_share(max_share: float) -> None:
     """Raises :class:`ParameterError` (``max_retrieved_share``) unless ``max_share`` is in (0, 1]."""
     if not 0 < max_share <= 1:

@@ -41,7 +41,7 @@ from lerobot_sbr.engine.delta_selection import (
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
-from lerobot_sbr.engine.weight_share import cap_retrieved_share, retrieved_share
+from lerobot_sbr.engine.weight_share import cap_retrieved_share, weight_share
 from lerobot_sbr.engine.world_model_training import TrainingLog, config_dict, embed
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
@@ -531,9 +531,7 @@ def _add_output_to_report(
         "weighted_policies": list(WEIGHTED_POLICIES),
         "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
         "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
-        "retrieved_weight_share": round(
-            retrieved_share(float(result.weight.sum(dtype=np.float64)), float(len(pool.expert_rows))), 4
-        ),
+        "retrieved_weight_share": round(weight_share(result.weight, len(pool.expert_rows)), 4),
     }
     if opts.for_unweighted_policy:
         report.output["unweighted_cost"] = (
@@ -728,7 +726,7 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
         "retrieved per step"
     )
     for delta, r in outcome.results.items():
-        share = retrieved_share(float(r.weight.sum(dtype=np.float64)), float(outcome.num_expert_frames))
+        share = weight_share(r.weight, outcome.num_expert_frames)
         lines.append(
             f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d} "
             f"{share:>12.0%}  {r.counts}"
