@@ -67,11 +67,16 @@ RETRIEVAL_METHODS: dict[str, list[str]] = {
     "sbr_autoencoder": ["--encoder", "autoencoder"],
     "sbr_none": ["--encoder", "none"],
     "ilid": ["--method", "ilid"],
+    # A control, not a method: SBR's output (defaults) trained on its expert episodes alone, so it shares
+    # SBR's dataset stats but none of its retrieved frames.
+    "sbr_expert_part": ["--encoder", "world_model"],
 }
+EXPERT_PART_METHODS = ("sbr_expert_part",)
 SOURCE_METHODS = ("bc_exp", "bc_all", "bc_exp_own")
 VERSION_PACKAGES = ("lerobot", "torch", "numpy", "metaworld", "mujoco", "lerobot_policy_sbr")
 ALL_METHODS = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
-DEFAULT_METHODS = ("bc_exp", "bc_all", *RETRIEVAL_METHODS)  # the issue's grid; bc_exp_own on request
+# The issue's grid; bc_exp_own and the sbr_expert_part control on request.
+DEFAULT_METHODS = ("bc_exp", "bc_all", *(m for m in RETRIEVAL_METHODS if m not in EXPERT_PART_METHODS))
 LABELS = {
     "bc_exp": "BC-exp",
     "bc_all": "BC-all",
@@ -80,6 +85,7 @@ LABELS = {
     "sbr_autoencoder": "SBR (autoencoder)",
     "sbr_none": "SBR (no encoder)",
     "ilid": "ILID-style",
+    "sbr_expert_part": "SBR's output, its expert episodes alone (control)",
 }
 
 
@@ -398,6 +404,11 @@ def evaluate(cfg, ckpt, task, run_dir) -> tuple[float, float]:
     return float(data["overall"]["pc_success"]), seconds
 
 
+def expert_output_episodes(report: RetrievalReport) -> list[int]:
+    """The output episode indices of the expert episodes of a retrieval output, sorted."""
+    return sorted(int(e["output_episode"]) for e in report.expert_output_episodes)
+
+
 def run_dir_of(work: Path, task: str, method: str, seed: int, n_expert: int) -> Path:
     return work / "runs" / f"{task}_e{n_expert}" / method / f"seed{seed}"
 
@@ -438,8 +449,8 @@ def run_one(cfg, task, method, seed, src_root, src_repo, n_expert, work, rerun) 
         ds_root, ds_repo, result["retrieve_s"] = retrieve(
             cfg, method, src_root, src_repo, n_expert, seed, run_dir
         )
-        episodes = None
         report = RetrievalReport.load(ds_root)
+        episodes = expert_output_episodes(report) if method in EXPERT_PART_METHODS else None
         result["retrieval"] = retrieval_quality(ds_root, labels)
         result["retrieval"]["segments"] = len(report.segments)
         result["retrieval"]["output_frames"] = report.output["num_frames"]
@@ -548,9 +559,14 @@ def per_task_table(
 
 def delta_flag(method: str) -> tuple[str, str] | None:
     """(encoder, δ) of a retrieval method whose flags set only the encoder and δ (δ "default" when unset);
-    None for any other method (ILID-style, action agreement, ...)."""
+    None for any other method (ILID-style, action agreement, the expert-part control, ...)."""
     flags = RETRIEVAL_METHODS.get(method)
-    if flags is None or len(flags) % 2 or not set(flags[::2]) <= {"--encoder", "--delta"}:
+    if (
+        flags is None
+        or method in EXPERT_PART_METHODS
+        or len(flags) % 2
+        or not set(flags[::2]) <= {"--encoder", "--delta"}
+    ):
         return None
     values = dict(zip(flags[::2], flags[1::2], strict=True))
     default_encoder = next(f.default for f in fields(RetrieveOptions) if f.name == "encoder")

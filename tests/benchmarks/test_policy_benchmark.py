@@ -288,3 +288,29 @@ def test_restore_from_another_grid_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="differs in \\['train_steps'\\]"):
         pb.restore_runs(cfg, jobs, tmp_path / "work", saved)
     assert not (tmp_path / "work").exists()
+
+
+@pytest.mark.parametrize(("method", "trained_on"), [("sbr_expert_part", [1, 4]), ("sbr_world_model", None)])
+def test_expert_part_control_trains_on_the_outputs_expert_episodes_alone(
+    tmp_path, monkeypatch, method, trained_on
+):
+    src = tmp_path / "src"
+    (src / pb.LABELS_FILE).parent.mkdir(parents=True)
+    (src / pb.LABELS_FILE).write_text(json.dumps({"episodes": [{"episode_index": i} for i in range(7)]}))
+    report = pb.RetrievalReport(
+        segments=[{}] * 5,
+        output={"num_frames": 80},
+        expert_output_episodes=[{"expert_episode": 1, "output_episode": 4}, {"output_episode": 1}],
+    )
+    seen = {}
+    monkeypatch.setattr(pb, "retrieve", lambda *a: (tmp_path / "out", "out", 2.0))
+    monkeypatch.setattr(pb.RetrievalReport, "load", staticmethod(lambda root: report))
+    monkeypatch.setattr(pb, "retrieval_quality", lambda root, labels: {"precision": 0.5})
+    monkeypatch.setattr(
+        pb, "train", lambda cfg, repo, root, episodes, seed, d: (seen.setdefault("ep", episodes), 1.0)
+    )
+    monkeypatch.setattr(pb, "evaluate", lambda cfg, ckpt, task, d: (40.0, 1.0))
+    result = pb.run_one(pb.BenchConfig(), "push-v3", method, 0, src, "src", 2, tmp_path / "work", False)
+    assert seen["ep"] == trained_on and result["success"] == 40.0
+    assert pb.delta_flag(method) == (None if trained_on else ("world_model", "default"))
+    assert (method in pb.DEFAULT_METHODS) == (trained_on is None)
