@@ -130,6 +130,15 @@ def paper_line() -> str:
     return f"{', '.join(PAPER_AUTHORS)}: *{PAPER_TITLE}* ([videos]({PAPER_VIDEOS}))"
 
 
+def _copies_words(report: Mapping) -> str:
+    """`` and written k times (...)`` when ``--min-expert-frame-share`` repeated the expert episodes."""
+    copies = report.get("output", {}).get("expert_copies", 1)
+    if copies <= 1:
+        return ""
+    share = report["parameters"].get("min_expert_frame_share")
+    return f" and written {copies} times each (`--min-expert-frame-share {share}`)"
+
+
 def card_description(report: Mapping, with_figures: bool = True) -> str:
     """Markdown text of the dataset card: how the dataset was made (and the report figures)."""
     p = report["parameters"]
@@ -138,7 +147,8 @@ def card_description(report: Mapping, with_figures: bool = True) -> str:
     out_repo = report.get("output", {}).get("repo_id")
     text = (
         "This dataset was made by lerobot-sbr's state-based behavior retrieval (SBR) from "
-        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole, plus "
+        f"`{report['source']['repo_id']}`: its {n_exp} expert episodes, kept whole"
+        f"{_copies_words(report)}, plus "
         f"{len(report.get('segments', []))} segments retrieved from {n_imp} imperfect "
         "episodes by a backward search through a learned world-model latent space.\n\n"
         f"- Encoder: `{p['encoder']}`; search `{p['search']}` with δ={p['delta']}, K={p['k']}, "

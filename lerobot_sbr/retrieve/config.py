@@ -23,6 +23,7 @@ from typing import Any
 from lerobot_sbr.datasets.camera_features import IMAGE_FEATURES, ImageFeatureOptions
 from lerobot_sbr.devices import AUTO, resolve_device
 from lerobot_sbr.engine.delta_selection import CRITERIA
+from lerobot_sbr.engine.expert_copies import check_min_expert_frame_share
 from lerobot_sbr.engine.ilid import IlidConfig
 from lerobot_sbr.engine.search import SEARCH_BACKENDS, SEARCH_MODES, SearchConfig
 from lerobot_sbr.engine.weight_share import check_max_share
@@ -249,6 +250,16 @@ class RetrieveOptions:
             "keeps the paper's weights. Not in the paper.",
         ),
     )
+    min_expert_frame_share: float = _option(
+        0.0,
+        Flag(
+            "--min-expert-frame-share",
+            SEARCH,
+            "Write each expert episode as many times as needed for the experts to make at least this share "
+            "of the output's frames, in [0, 1): lerobot-train samples frames uniformly, so this sets how "
+            "often a batch holds expert frames. 0 writes them once (the paper's output). Not in the paper.",
+        ),
+    )
     context_before: int = _option(
         0,
         Flag(
@@ -438,8 +449,10 @@ class RetrieveOptions:
         self._validate_priors()
 
     def _validate_share(self) -> None:
-        """Checks ``--max-retrieved-share``: in (0, 1], and only where the policy reads the weights."""
+        """Checks ``--max-retrieved-share`` (in (0, 1], and only where the policy reads the weights) and
+        ``--min-expert-frame-share`` (in [0, 1))."""
         check_max_share(self.max_retrieved_share)
+        check_min_expert_frame_share(self.min_expert_frame_share)
         if self.max_retrieved_share < 1 and self.for_unweighted_policy:
             raise SBRError(
                 "--max-retrieved-share scales sbr.weight, which a policy trained with "

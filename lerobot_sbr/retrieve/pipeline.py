@@ -38,6 +38,7 @@ from lerobot_sbr.engine.delta_selection import (
     choose_by_expert_spread,
     choose_by_holdout,
 )
+from lerobot_sbr.engine.expert_copies import expert_copies
 from lerobot_sbr.engine.ilid import ilid_select
 from lerobot_sbr.engine.search import SearchResult, backward_search
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
@@ -353,6 +354,7 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "search_backend": opts.search_backend,
         "action_agreement": opts.action_agreement,
         "max_retrieved_share": opts.max_retrieved_share,
+        "min_expert_frame_share": opts.min_expert_frame_share,
         "method": opts.method,
         "encoder": opts.encoder if opts.method == "sbr" else None,
         "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
@@ -386,9 +388,9 @@ def _check_retrieved(result: SearchResult, opts: RetrieveOptions) -> None:
 def handle_output_episodes(
     pool: Pool, result: SearchResult, opts: RetrieveOptions
 ) -> tuple[list[OutputEpisode], list[Segment]]:
-    """The episodes to write: every expert episode whole (weight 1) and each retrieved segment with its
-    context padding (weights γ^step, 0 for context), interleaved by :func:`order_output_episodes` so a
-    fractional split keeps both kinds.
+    """The episodes to write: every expert episode whole (weight 1; more than once with
+    ``--min-expert-frame-share``) and each retrieved segment with its context padding (weights γ^step, 0
+    for context), interleaved by :func:`order_output_episodes` so a fractional split keeps both kinds.
 
     Returns:
         The output episodes in order and the retrieved segments (one output episode each; ``source`` and
@@ -396,18 +398,6 @@ def handle_output_episodes(
     """
     _check_retrieved(result, opts)
     _apply_action_agreement(pool, result, opts)
-    _apply_share_cap(pool, result, opts)
-    names = pool.source_names
-    experts = pool.experts
-    episodes = []
-    for ep in pool.expert_episodes:
-        n = experts.episode_lengths[ep]
-        steps, weights = np.full(n, EXPERT_STEP, np.int64), np.ones(n, np.float32)
-        episodes.append(
-            OutputEpisode(
-                experts, names[pool.expert_source], ep, 0, n - 1, steps, weights, "expert", pool.expert_source
-            )
-        )
     rows = pool.imperfect_rows
     episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
     segments = group_segments(
@@ -424,7 +414,11 @@ def handle_output_episodes(
             padded_frames - sum(seg.length for seg in segments),
             len(segments),
         )
+    copies = _expert_copies(pool, segments, opts)
+    _apply_share_cap(pool, result, opts, copies)
+    episodes = _expert_output_episodes(pool) * copies
     weight_by_frame = _per_episode_frames(episode, frame, result.weight, pool.numbered_lengths)
+    names = pool.source_names
     by_source = []
     for seg in segments:
         _, steps, _ = segment_frame_labels(seg, step_by_frame[seg.source_episode], opts.gamma)
@@ -445,6 +439,35 @@ def handle_output_episodes(
         )
         by_source.append(dataclasses.replace(seg, source=source, source_episode=ep))
     return order_output_episodes(episodes), by_source
+
+
+def _expert_output_episodes(pool: Pool) -> list[OutputEpisode]:
+    """One output episode per expert episode: the whole episode at weight 1."""
+    episodes = []
+    for ep in pool.expert_episodes:
+        n = pool.experts.episode_lengths[ep]
+        steps, weights = np.full(n, EXPERT_STEP, np.int64), np.ones(n, np.float32)
+        name = pool.source_names[pool.expert_source]
+        episodes.append(
+            OutputEpisode(pool.experts, name, ep, 0, n - 1, steps, weights, "expert", pool.expert_source)
+        )
+    return episodes
+
+
+def _expert_copies(pool: Pool, segments: list[Segment], opts: RetrieveOptions) -> int:
+    """How many times each expert episode is written (``--min-expert-frame-share``; 1 without it)."""
+    other = sum(seg.length for seg in segments)
+    copies = expert_copies(len(pool.expert_rows), other, opts.min_expert_frame_share)
+    if copies > 1:
+        logger.info(
+            "--min-expert-frame-share %.2f: each expert episode written %d times (%d expert frames beside %d "
+            "retrieved and context frames)",
+            opts.min_expert_frame_share,
+            copies,
+            copies * len(pool.expert_rows),
+            other,
+        )
+    return copies
 
 
 def _per_episode_frames(
@@ -478,12 +501,12 @@ def _apply_action_agreement(pool: Pool, result: SearchResult, opts: RetrieveOpti
     )
 
 
-def _apply_share_cap(pool: Pool, result: SearchResult, opts: RetrieveOptions) -> None:
+def _apply_share_cap(pool: Pool, result: SearchResult, opts: RetrieveOptions, copies: int) -> None:
     """With ``--max-retrieved-share`` below 1, scales ``result.weight`` so the retrieved frames carry at
-    most that share of the total weight (the expert frames weigh 1 each)."""
+    most that share of the total weight (the expert frames weigh 1 each, in every one of their ``copies``)."""
     if opts.max_retrieved_share >= 1:
         return
-    expert_weight = float(len(pool.expert_rows))  # expert frames weigh 1 each
+    expert_weight = float(copies * len(pool.expert_rows))
     result.weight, factor = cap_retrieved_share(result.weight, expert_weight, opts.max_retrieved_share)
     logger.info(
         "--max-retrieved-share %.2f: retrieved weights x %.3f (%.0f retrieved vs %.0f expert weight)",
@@ -512,15 +535,20 @@ def _add_output_to_report(
         for i, seg in enumerate(segments)
     ]
     experts = [e for e in episodes if e.kind == "expert"]
-    report.expert_output_episodes = [
-        {
-            "output_episode": expert_at[i],
-            "source": e.source_name,
-            "source_episode": int(e.source_episode),
-            "length": e.length,
-        }
-        for i, e in enumerate(experts)
-    ]
+    copy_of: dict[tuple[str, int], int] = {}
+    report.expert_output_episodes = []
+    for i, e in enumerate(experts):
+        key = (e.source_name, int(e.source_episode))
+        copy_of[key] = copy_of.get(key, -1) + 1
+        report.expert_output_episodes.append(
+            {
+                "output_episode": expert_at[i],
+                "source": e.source_name,
+                "source_episode": int(e.source_episode),
+                "length": e.length,
+                "copy": copy_of[key],
+            }
+        )
     report.per_source_episode = _per_episode_counts(pool, result, segments)
     report.retrieved_by_source = _retrieved_by_source(pool, result, segments)
     report.output = {
@@ -531,7 +559,8 @@ def _add_output_to_report(
         "weighted_policies": list(WEIGHTED_POLICIES),
         "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
         "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
-        "retrieved_weight_share": round(weight_share(result.weight, len(pool.expert_rows)), 4),
+        "expert_copies": len(experts) // max(1, len(pool.expert_episodes)),
+        "retrieved_weight_share": round(weight_share(result.weight, sum(e.length for e in experts)), 4),
     }
     if opts.for_unweighted_policy:
         report.output["unweighted_cost"] = (
@@ -725,8 +754,9 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
         f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7} {'weight share':>12}  "
         "retrieved per step"
     )
+    copies = outcome.report["output"].get("expert_copies", 1) if outcome.output_root is not None else 1
     for delta, r in outcome.results.items():
-        share = weight_share(r.weight, outcome.num_expert_frames)
+        share = weight_share(r.weight, copies * outcome.num_expert_frames)
         lines.append(
             f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d} "
             f"{share:>12.0%}  {r.counts}"
@@ -749,6 +779,12 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
             f"Wrote {out['num_episodes']} episodes ({out['num_frames']} frames) to {outcome.output_root} "
             f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"
         )
+        if copies > 1:
+            expert_frames = copies * outcome.num_expert_frames
+            lines.append(
+                f"Each expert episode is written {copies} times (--min-expert-frame-share): the experts are "
+                f"{expert_frames / out['num_frames']:.0%} of the output's frames."
+            )
         lines.append(weights_line(out.get("flavour") == "unweighted"))
         lines.append(
             f"The retrieved frames carry {out['retrieved_weight_share']:.0%} of the total sbr.weight "
