@@ -130,6 +130,16 @@ def paper_line() -> str:
     return f"{', '.join(PAPER_AUTHORS)}: *{PAPER_TITLE}* ([videos]({PAPER_VIDEOS}))"
 
 
+def _stats_line(parameters: Mapping) -> str:
+    """Which stats ``meta/stats.json`` holds for the policy's features (``--normalization-stats``)."""
+    if parameters.get("normalization_stats", "output") == "output":
+        return ""
+    return (
+        "- Normalisation stats (`meta/stats.json`) of the observation and action features: the source "
+        "dataset's, as BC on some of its episodes gets (the output's own stay in `meta/episodes`).\n"
+    )
+
+
 def _copies_words(report: Mapping) -> str:
     """`` and written k times (...)`` when ``--min-expert-frame-share`` repeated the expert episodes."""
     copies = report.get("output", {}).get("expert_copies", 1)
@@ -155,6 +165,7 @@ def card_description(report: Mapping, with_figures: bool = True) -> str:
         f"γ={p['gamma']} (latent radius {s['radius']:.4g}); retrieved frames per step: "
         f"{s['retrieved_per_step']}.\n"
         f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after, weight 0.\n"
+        f"{_stats_line(p)}"
         "- Per-frame columns: `sbr.weight` (1 expert, γ^k retrieved at step k, 0 context), `sbr.step` "
         "(-1 expert, -2 context, k retrieved), `sbr.source_episode`, `sbr.source_frame`, "
         "`sbr.source_dataset` (index into the report's `sources`).\n"

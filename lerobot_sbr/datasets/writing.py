@@ -121,6 +121,20 @@ def _sbr_columns(episode: OutputEpisode) -> dict[str, np.ndarray]:
     }
 
 
+def with_source_stats(own: dict, source: dict | None) -> dict:
+    """``own`` with the observation and action stats of ``source`` wherever both have the feature with the
+    same shape (``--normalization-stats source``); every other key (``sbr.*``, indices) keeps its own."""
+    from lerobot.utils.constants import ACTION, OBS_PREFIX
+
+    merged = dict(own)
+    for key, stats in (source or {}).items():
+        if not (key == ACTION or key.startswith(OBS_PREFIX)) or key not in own:
+            continue
+        if np.shape(stats.get("mean")) == np.shape(own[key].get("mean")):
+            merged[key] = stats
+    return merged
+
+
 def write_sorted_stats(root: Path, stats: dict | None) -> None:
     """Writes ``meta/stats.json`` with sorted keys, so that two runs write the same bytes.
 
@@ -351,6 +365,7 @@ def write_dataset(
     reencode: bool = False,
     link_videos: bool = True,
     chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+    stats_source: SourceData | None = None,
 ):
     """Creates the output LeRobotDataset in ``root`` (which must not exist) and writes every episode.
 
@@ -371,6 +386,8 @@ def write_dataset(
         link_videos: Hard-link the source video files when possible (copy them otherwise).
         chunk_frames: Frames decoded at once on the re-encoding path (memory is bounded by this, not by
             an episode's length).
+        stats_source: The dataset whose observation and action stats ``meta/stats.json`` takes
+            (:func:`with_source_stats`); None keeps the stats of the output's own frames.
 
     Returns:
         The finalised dataset (write mode closed).
@@ -399,5 +416,8 @@ def write_dataset(
             _write_ranges(dataset_out, episodes, template, link_videos, progress)
     finally:
         dataset_out.finalize()
-    write_sorted_stats(Path(root), dataset_out.meta.stats)
+    stats = dataset_out.meta.stats
+    if stats_source is not None:
+        stats = dataset_out.meta.stats = with_source_stats(stats, stats_source.dataset.meta.stats)
+    write_sorted_stats(Path(root), stats)
     return dataset_out

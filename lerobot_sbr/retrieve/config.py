@@ -91,6 +91,7 @@ def _nested(factory: type, flags: dict[str, Flag]) -> Any:
 
 
 AUTO_DELTA = "auto"
+NORMALIZATION_STATS = ("source", "output")
 
 
 @dataclass
@@ -356,6 +357,18 @@ class RetrieveOptions:
         Flag("--output-root", OUTPUT, "Folder of the new dataset. Default <root>_sbr, or the LeRobot cache."),
     )
     force: bool = _option(False, Flag("--force", OUTPUT, "Replace an existing output folder."))
+    normalization_stats: str = _option(
+        "source",
+        Flag(
+            "--normalization-stats",
+            OUTPUT,
+            "What the output's meta/stats.json (the stats lerobot-train normalises with) holds for the "
+            "observation and action features: 'source', those of the --repo-id dataset, as BC on some of its "
+            "episodes (--dataset.episodes) gets; 'output', those of the output's own frames. Near the "
+            "experts some dimensions barely vary, and their own stats blow small deviations up.",
+            choices=NORMALIZATION_STATS,
+        ),
+    )
     reencode: bool = _option(
         False,
         Flag(

@@ -355,6 +355,7 @@ def _parameters(opts: RetrieveOptions) -> dict:
         "action_agreement": opts.action_agreement,
         "max_retrieved_share": opts.max_retrieved_share,
         "min_expert_frame_share": opts.min_expert_frame_share,
+        "normalization_stats": opts.normalization_stats,
         "method": opts.method,
         "encoder": opts.encoder if opts.method == "sbr" else None,
         "ilid_threshold": opts.ilid_threshold if opts.method == "ilid" else None,
@@ -614,7 +615,16 @@ def handle_write(
     repo_id, root, created_parents = target
     written = time.perf_counter()
     with staged_output(root, opts.force, created_parents) as stage:
-        dataset = write_dataset(repo_id, stage, episodes, pool.experts, opts.progress, reencode=opts.reencode)
+        stats_source = pool.main if opts.normalization_stats == "source" else None
+        dataset = write_dataset(
+            repo_id,
+            stage,
+            episodes,
+            pool.experts,
+            opts.progress,
+            reencode=opts.reencode,
+            stats_source=stats_source,
+        )
         timings["write"] = time.perf_counter() - written
         timings["total"] = time.perf_counter() - started
         report.timings_s = _rounded(timings)
