@@ -358,14 +358,14 @@ class RetrieveOptions:
     )
     force: bool = _option(False, Flag("--force", OUTPUT, "Replace an existing output folder."))
     normalization_stats: str = _option(
-        "source",
+        "output",
         Flag(
             "--normalization-stats",
             OUTPUT,
             "What the output's meta/stats.json (the stats lerobot-train normalises with) holds for the "
-            "observation and action features: 'source', those of the --repo-id dataset, as BC on some of its "
-            "episodes (--dataset.episodes) gets; 'output', those of the output's own frames. Near the "
-            "experts some dimensions barely vary, and their own stats blow small deviations up.",
+            "observation and action features: 'output', those of the output's own frames (LeRobot's usual); "
+            "'source', those of the --repo-id dataset, as BC on some of its episodes (--dataset.episodes) "
+            "gets. Not in the paper.",
             choices=NORMALIZATION_STATS,
         ),
     )

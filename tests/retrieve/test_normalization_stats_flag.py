@@ -23,30 +23,28 @@ def _retrieve(cli, toy, fast_args, out, *extra):
     return _stats(out)
 
 
-def test_source_stats_are_the_default_and_output_stats_are_the_frames_own(
-    cli, fast_args, toy_plain, tmp_path
-):
+def test_output_stats_are_the_default_and_source_gives_the_sources(cli, fast_args, toy_plain, tmp_path):
     source = _stats(toy_plain.root)
-    default = _retrieve(cli, toy_plain, fast_args, tmp_path / "default")
-    own = _retrieve(cli, toy_plain, fast_args, tmp_path / "own", "--normalization-stats", "output")
+    own = _retrieve(cli, toy_plain, fast_args, tmp_path / "own")
+    src = _retrieve(cli, toy_plain, fast_args, tmp_path / "src", "--normalization-stats", "source")
     frames = pd.concat([pd.read_parquet(p) for p in sorted((tmp_path / "own" / "data").rglob("*.parquet"))])
     for key in POLICY_KEYS:
-        assert default[key] == source[key]
+        assert src[key] == source[key]
         values = np.stack(frames[key].to_numpy())
         np.testing.assert_allclose(own[key]["mean"], values.mean(axis=0), rtol=1e-5, atol=1e-6)
         assert not np.allclose(own[key]["std"], source[key]["std"])  # the toy's output is narrower
-    assert default[WEIGHT_KEY] == own[WEIGHT_KEY]  # sbr.* keys describe the output's own frames either way
-    assert (
-        json.loads((tmp_path / "own" / REPORT_NAME).read_text())["parameters"]["normalization_stats"]
-        == "output"
-    )
+    assert src[WEIGHT_KEY] == own[WEIGHT_KEY]  # sbr.* keys describe the output's own frames either way
+    report = json.loads((tmp_path / "own" / REPORT_NAME).read_text())
+    assert report["parameters"]["normalization_stats"] == "output"
+    assert "Normalisation stats" in (tmp_path / "src" / "README.md").read_text()
+    assert "Normalisation stats" not in (tmp_path / "own" / "README.md").read_text()
 
 
 def test_training_reads_the_source_stats(cli, fast_args, toy_plain, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     out = tmp_path / "out"
-    _retrieve(cli, toy_plain, fast_args, out)
+    _retrieve(cli, toy_plain, fast_args, out, "--normalization-stats", "source")
     report = json.loads((out / REPORT_NAME).read_text())
     ds = LeRobotDataset(report["output"]["repo_id"], root=out)
     source = _stats(toy_plain.root)
