@@ -255,7 +255,7 @@ class RetrieveOptions:
         0.0,
         Flag(
             "--min-expert-frame-share",
-            SEARCH,
+            OUTPUT,
             "Write each expert episode as many times as needed for the experts to make at least this share "
             "of the output's frames, in [0, 1): lerobot-train samples frames uniformly, so this sets how "
             "often a batch holds expert frames. 0 writes them once (the paper's output). Not in the paper.",
