@@ -23,6 +23,7 @@ from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from lerobot_sbr.datasets.episode_writer import write_episodes  # noqa: E402
@@ -84,6 +85,11 @@ def tree_hashes(root: Path) -> dict[str, str]:
         for p in sorted(root.rglob("*"))
         if p.is_file()
     }
+
+
+def output_frames(root: Path) -> pd.DataFrame:
+    """Every frame row of a dataset's parquet files under ``data/``, in file order."""
+    return pd.concat([pd.read_parquet(p) for p in sorted((Path(root) / "data").rglob("*.parquet"))])
 
 
 def tree_listing(root: Path) -> set[str]:

@@ -560,7 +560,7 @@ def _add_output_to_report(
         "weighted_policies": list(WEIGHTED_POLICIES),
         "flavour": "unweighted" if opts.for_unweighted_policy else "weighted",
         "context_frames": int(sum(int((e.weights == 0).sum()) for e in episodes)),
-        "expert_copies": len(experts) // max(1, len(pool.expert_episodes)),
+        "expert_copies": 1 + max(copy_of.values(), default=0),
         "retrieved_weight_share": round(weight_share(result.weight, sum(e.length for e in experts)), 4),
     }
     if opts.for_unweighted_policy:

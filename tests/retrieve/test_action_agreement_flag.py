@@ -3,15 +3,11 @@
 import json
 
 import numpy as np
-import pandas as pd
+from conftest import output_frames
 
 from lerobot_sbr.constants import REPORT_NAME, STEP_KEY, WEIGHT_KEY
 
 ARGS = ["--expert-episodes", "0-2", "--delta", "0.9", "--gamma", "0.8"]
-
-
-def _frames(root):
-    return pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
 
 
 def test_weights_shrink_by_action_agreement(cli, fast_args, toy_plain, tmp_path):
@@ -20,7 +16,7 @@ def test_weights_shrink_by_action_agreement(cli, fast_args, toy_plain, tmp_path)
         out = tmp_path / name
         result = cli(["retrieve", *toy_plain.args(), *ARGS, *fast_args, "--output-root", out, *extra])
         assert result.rc == 0, result.err
-        outs[name] = _frames(out)
+        outs[name] = output_frames(out)
     assert json.loads((tmp_path / "agree" / REPORT_NAME).read_text())["parameters"]["action_agreement"]
     plain, agree = outs["plain"], outs["agree"]
     np.testing.assert_array_equal(plain[STEP_KEY].to_numpy(), agree[STEP_KEY].to_numpy())

@@ -5,9 +5,8 @@ import os
 import subprocess
 
 import numpy as np
-import pandas as pd
 import pytest
-from conftest import FAST_ARGS, MAIN_RUN_ARGS, VENV_BIN
+from conftest import FAST_ARGS, MAIN_RUN_ARGS, VENV_BIN, output_frames
 
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 
@@ -39,10 +38,6 @@ def _cache_arrays(cache) -> dict[str, np.ndarray]:
     return {p.name: np.load(p) for p in sorted(cache.glob("*.npy"))}
 
 
-def _data(root) -> pd.DataFrame:
-    return pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
-
-
 @pytest.mark.slow
 def test_two_processes_give_the_single_process_output(toy_video, tmp_path):
     single = _retrieve([str(VENV_BIN / "lerobot-sbr")], toy_video, tmp_path / "one", tmp_path / "cache1")
@@ -62,7 +57,7 @@ def test_two_processes_give_the_single_process_output(toy_video, tmp_path):
     for key in ("step", "imperfect_rows", "episode_index", "frame_index", "is_expert"):
         np.testing.assert_array_equal(a[key], b[key])
     np.testing.assert_allclose(a["latents"], b["latents"], rtol=1e-5, atol=1e-6)
-    data_one, data_two = _data(tmp_path / "one"), _data(tmp_path / "two")
+    data_one, data_two = output_frames(tmp_path / "one"), output_frames(tmp_path / "two")
     assert data_one.columns.tolist() == data_two.columns.tolist()
     for column in ("episode_index", "frame_index", "index", "sbr.step"):
         np.testing.assert_array_equal(data_one[column].to_numpy(), data_two[column].to_numpy())

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import output_frames
 
 from lerobot_sbr.constants import REPORT_NAME, STEP_KEY, WEIGHT_KEY
 
@@ -13,14 +14,10 @@ SOURCE_EPISODE = "sbr.source_episode"
 SOURCE_FRAME = "sbr.source_frame"
 
 
-def _frames(root):
-    return pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
-
-
 def _retrieve(cli, toy, fast_args, out, *extra):
     result = cli(["retrieve", *toy.args(), *ARGS, *fast_args, "--output-root", out, *extra])
     assert result.rc == 0, result.err
-    return result, _frames(out), json.loads((out / REPORT_NAME).read_text())
+    return result, output_frames(out), json.loads((out / REPORT_NAME).read_text())
 
 
 def _retrieved_rows(frames):

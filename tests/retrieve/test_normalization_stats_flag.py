@@ -3,8 +3,8 @@
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
+from conftest import output_frames
 
 from lerobot_sbr.constants import REPORT_NAME, WEIGHT_KEY
 from lerobot_sbr.datasets.writing import with_source_stats
@@ -27,7 +27,7 @@ def test_output_stats_are_the_default_and_source_gives_the_sources(cli, fast_arg
     source = _stats(toy_plain.root)
     own = _retrieve(cli, toy_plain, fast_args, tmp_path / "own")
     src = _retrieve(cli, toy_plain, fast_args, tmp_path / "src", "--normalization-stats", "source")
-    frames = pd.concat([pd.read_parquet(p) for p in sorted((tmp_path / "own" / "data").rglob("*.parquet"))])
+    frames = output_frames(tmp_path / "own")
     for key in POLICY_KEYS:
         assert src[key] == source[key]
         values = np.stack(frames[key].to_numpy())

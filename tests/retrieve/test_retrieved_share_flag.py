@@ -3,16 +3,12 @@
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
+from conftest import output_frames
 
 from lerobot_sbr.constants import REPORT_NAME, STEP_KEY, WEIGHT_KEY
 
 ARGS = ["--expert-episodes", "0-2", "--delta", "0.9", "--gamma", "0.8"]
-
-
-def _frames(root):
-    return pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
 
 
 def _share(frames) -> float:
@@ -27,7 +23,7 @@ def test_retrieved_weights_are_capped_at_the_share(cli, fast_args, toy_plain, tm
         out = tmp_path / name
         result = cli(["retrieve", *toy_plain.args(), *ARGS, *fast_args, "--output-root", out, *extra])
         assert result.rc == 0, result.err
-        outs[name], reports[name] = _frames(out), json.loads((out / REPORT_NAME).read_text())
+        outs[name], reports[name] = output_frames(out), json.loads((out / REPORT_NAME).read_text())
     plain, capped = outs["plain"], outs["capped"]
     assert _share(plain) > 0.1  # the toy retrieves enough for the cap to bite
     np.testing.assert_array_equal(plain[STEP_KEY].to_numpy(), capped[STEP_KEY].to_numpy())
