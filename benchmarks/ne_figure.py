@@ -93,6 +93,7 @@ def plot(runs: list[dict], tasks: list[str], methods: list[str], path: Path) -> 
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:

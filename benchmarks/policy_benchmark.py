@@ -669,6 +669,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     ax.set_title("baku_sbr success (mean ± SE over seeds; dots: seeds)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
     return True
 
 
