@@ -172,26 +172,14 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
     assert "| ILID-style |" not in report  # no finished run, no row
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "state_tiny",
-        "state_small",
-        "state_cpu",
-        "state_full",
-        "image_full",
-        "state_ne5_auto",
-        "state_ne5_detour",
-        "v2",
-        "v2_pilot",
-        "v2_ne10",
-        "v2_long",
-        "v2_share_tune",
-        "v2_pixel",
-    ],
-)
+# Every policy-benchmark config in the folder (prior*.json belong to benchmarks/prior_experiment.py).
+_CONFIG_DIR = _PATH.parent.parent / "configs" / "benchmark"
+_BENCH_CONFIGS = sorted(p.stem for p in _CONFIG_DIR.glob("*.json") if not p.stem.startswith("prior"))
+
+
+@pytest.mark.parametrize("name", _BENCH_CONFIGS)
 def test_every_benchmark_config_loads(name):
-    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / f"{name}.json"))
+    cfg = pb.BenchConfig.load(str(_CONFIG_DIR / f"{name}.json"))
     assert cfg.name == name and cfg.tasks and cfg.seeds and cfg.jobs >= 1
 
 
