@@ -365,7 +365,7 @@ def write_dataset(
     reencode: bool = False,
     link_videos: bool = True,
     chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-    stats_source: SourceData | None = None,
+    source_stats: dict | None = None,
 ):
     """Creates the output LeRobotDataset in ``root`` (which must not exist) and writes every episode.
 
@@ -386,8 +386,8 @@ def write_dataset(
         link_videos: Hard-link the source video files when possible (copy them otherwise).
         chunk_frames: Frames decoded at once on the re-encoding path (memory is bounded by this, not by
             an episode's length).
-        stats_source: The dataset whose observation and action stats ``meta/stats.json`` takes
-            (:func:`with_source_stats`); None keeps the stats of the output's own frames.
+        source_stats: The ``meta/stats.json`` of the dataset whose observation and action stats the output
+            takes (:func:`with_source_stats`); None keeps the stats of the output's own frames.
 
     Returns:
         The finalised dataset (write mode closed).
@@ -417,7 +417,7 @@ def write_dataset(
     finally:
         dataset_out.finalize()
     stats = dataset_out.meta.stats
-    if stats_source is not None:
-        stats = dataset_out.meta.stats = with_source_stats(stats, stats_source.dataset.meta.stats)
+    if source_stats is not None:
+        stats = dataset_out.meta.stats = with_source_stats(stats, source_stats)
     write_sorted_stats(Path(root), stats)
     return dataset_out

@@ -615,7 +615,7 @@ def handle_write(
     repo_id, root, created_parents = target
     written = time.perf_counter()
     with staged_output(root, opts.force, created_parents) as stage:
-        stats_source = pool.main if opts.normalization_stats == "source" else None
+        source_stats = pool.main.dataset.meta.stats if opts.normalization_stats == "source" else None
         dataset = write_dataset(
             repo_id,
             stage,
@@ -623,7 +623,7 @@ def handle_write(
             pool.experts,
             opts.progress,
             reencode=opts.reencode,
-            stats_source=stats_source,
+            source_stats=source_stats,
         )
         timings["write"] = time.perf_counter() - written
         timings["total"] = time.perf_counter() - started

@@ -11,6 +11,7 @@ import pytest
 from benchmarks import policy_benchmark as pb
 
 _PATH = Path(pb.__file__).resolve()
+_CONFIG_DIR = _PATH.parent.parent / "configs" / "benchmark"
 
 
 def test_mean_se():
@@ -116,7 +117,7 @@ def test_gap_cell_with_one_seed_or_none():
 
 
 def test_full_config_covers_the_issue_grid():
-    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / "state_full.json"))
+    cfg = pb.BenchConfig.load(str(_CONFIG_DIR / "state_full.json"))
     assert cfg.tasks == ["pick-place-v3", "push-v3", "assembly-v3"]
     assert len(cfg.seeds) == 5 and set(cfg.methods) == set(pb.DEFAULT_METHODS)
     assert cfg.sweep_n_expert == [5, 10, 20] and cfg.eval_episodes == 50
@@ -173,7 +174,6 @@ def test_report_only_reads_finished_runs_and_runs_nothing(tmp_path, monkeypatch)
 
 
 # Every policy-benchmark config in the folder (prior*.json belong to benchmarks/prior_experiment.py).
-_CONFIG_DIR = _PATH.parent.parent / "configs" / "benchmark"
 _BENCH_CONFIGS = sorted(p.stem for p in _CONFIG_DIR.glob("*.json") if not p.stem.startswith("prior"))
 
 
@@ -184,7 +184,7 @@ def test_every_benchmark_config_loads(name):
 
 
 def test_a_mix_gets_its_own_data_folder(tmp_path):
-    cfg = pb.BenchConfig.load(str(_PATH.parent.parent / "configs" / "benchmark" / "state_ne5_detour.json"))
+    cfg = pb.BenchConfig.load(str(_CONFIG_DIR / "state_ne5_detour.json"))
     assert "detour" in cfg.mix
     root, _ = pb.make_data(cfg, "push-v3", tmp_path, generate=False)
     plain, _ = pb.make_data(pb.BenchConfig(n_expert=5), "push-v3", tmp_path, generate=False)
