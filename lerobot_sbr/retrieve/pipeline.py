@@ -70,6 +70,7 @@ class RetrieveOutcome:
     imperfect_episode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     imperfect_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     push_error: str | None = None
+    expert_copies: dict[float, int] = field(default_factory=dict)
 
 
 def _overlaps(a: Path, b: Path) -> bool:
@@ -158,12 +159,16 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome | None:
         imperfect_frame=pool.frame_index[pool.imperfect_rows],
     )
     if target is None:
+        outcome.expert_copies = {
+            d: planned_output(pool, r, opts)[2] for d, r in results.items() if r.num_retrieved
+        }
         report.timings_s = _rounded(timings)
         return outcome
     outcome.output_repo_id, outcome.output_root = target.repo_id, target.root
     result = results[opts.deltas[0]]
     episodes, outcome.segments = handle_output_episodes(pool, result, opts)
     _add_output_to_report(report, pool, result, episodes, outcome.segments, target, opts)
+    outcome.expert_copies = {opts.deltas[0]: report["output"]["expert_copies"]}
     arrays = _frame_arrays(pool, latents, result, opts.deltas[0])
     handle_write(target, pool, episodes, report, arrays, opts, timings, started)
     if opts.push_to_hub:
@@ -398,25 +403,9 @@ def handle_output_episodes(
         ``source_episode`` say which dataset and episode it comes from).
     """
     _check_retrieved(result, opts)
-    _apply_action_agreement(pool, result, opts)
+    segments, step_by_frame, copies = planned_output(pool, result, opts)
     rows = pool.imperfect_rows
     episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
-    segments = group_segments(
-        result.step, pool.numbered_lengths, episode, frame, opts.context_before, opts.context_after
-    )
-    step_by_frame: dict[int, dict[int, int]] = {}
-    for row in np.flatnonzero(result.retrieved):
-        step_by_frame.setdefault(int(episode[row]), {})[int(frame[row])] = int(result.step[row])
-    padded_frames = sum(seg.length for seg in segments)
-    if opts.for_unweighted_policy:
-        segments = retrieved_runs(segments, step_by_frame)
-        logger.info(
-            "--for-unweighted-policy: %d context frame(s) left out, %d segment(s) after splitting at holes",
-            padded_frames - sum(seg.length for seg in segments),
-            len(segments),
-        )
-    copies = _expert_copies(pool, segments, opts)
-    _apply_share_cap(pool, result, opts, copies)
     episodes = _expert_output_episodes(pool) * copies
     weight_by_frame = _per_episode_frames(episode, frame, result.weight, pool.numbered_lengths)
     names = pool.source_names
@@ -440,6 +429,41 @@ def handle_output_episodes(
         )
         by_source.append(dataclasses.replace(seg, source=source, source_episode=ep))
     return order_output_episodes(episodes), by_source
+
+
+def planned_output(
+    pool: Pool, result: SearchResult, opts: RetrieveOptions
+) -> tuple[list[Segment], dict[int, dict[int, int]], int]:
+    """What one δ's output holds beside the experts, and the weights it gets.
+
+    Applies ``--action-agreement`` and ``--max-retrieved-share`` to ``result.weight``, so that a dry run
+    shows the weights the output would be written with.
+
+    Returns:
+        The retrieved segments with their context padding (split at holes with
+        ``--for-unweighted-policy``), each retrieved frame's step by training episode and frame, and how
+        many times each expert episode is written (``--min-expert-frame-share``).
+    """
+    _apply_action_agreement(pool, result, opts)
+    rows = pool.imperfect_rows
+    episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
+    segments = group_segments(
+        result.step, pool.numbered_lengths, episode, frame, opts.context_before, opts.context_after
+    )
+    step_by_frame: dict[int, dict[int, int]] = {}
+    for row in np.flatnonzero(result.retrieved):
+        step_by_frame.setdefault(int(episode[row]), {})[int(frame[row])] = int(result.step[row])
+    padded_frames = sum(seg.length for seg in segments)
+    if opts.for_unweighted_policy:
+        segments = retrieved_runs(segments, step_by_frame)
+        logger.info(
+            "--for-unweighted-policy: %d context frame(s) left out, %d segment(s) after splitting at holes",
+            padded_frames - sum(seg.length for seg in segments),
+            len(segments),
+        )
+    copies = _expert_copies(pool, segments, opts)
+    _apply_share_cap(pool, result, opts, copies)
+    return segments, step_by_frame, copies
 
 
 def _expert_output_episodes(pool: Pool) -> list[OutputEpisode]:
@@ -764,9 +788,8 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
         f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7} {'weight share':>12}  "
         "retrieved per step"
     )
-    copies = outcome.report["output"].get("expert_copies", 1) if outcome.output_root is not None else 1
     for delta, r in outcome.results.items():
-        share = weight_share(r.weight, copies * outcome.num_expert_frames)
+        share = weight_share(r.weight, outcome.expert_copies.get(delta, 1) * outcome.num_expert_frames)
         lines.append(
             f"{delta:>7} {r.radius:>10.4g} {int(r.expert_like.sum()):>11d} {r.num_retrieved:>7d} "
             f"{share:>12.0%}  {r.counts}"
@@ -789,6 +812,7 @@ def summary_lines(outcome: RetrieveOutcome) -> list[str]:
             f"Wrote {out['num_episodes']} episodes ({out['num_frames']} frames) to {outcome.output_root} "
             f"as {outcome.output_repo_id}; report: {outcome.output_root / REPORT_NAME}"
         )
+        copies = out["expert_copies"]
         if copies > 1:
             expert_frames = copies * outcome.num_expert_frames
             lines.append(

@@ -39,16 +39,23 @@ def test_retrieved_weights_are_capped_at_the_share(cli, fast_args, toy_plain, tm
     assert "The retrieved frames carry 10% of the total sbr.weight" in result.out
 
 
-def test_dry_run_shows_each_deltas_weight_share(cli, fast_args, toy_plain, tmp_path):
-    base = ["retrieve", *toy_plain.args(), "--expert-episodes", "0-2", "--gamma", "0.8", *fast_args]
+@pytest.mark.parametrize(
+    "extra",
+    [[], ["--min-expert-frame-share", "0.8"], ["--max-retrieved-share", "0.2"], ["--action-agreement"]],
+    ids=["paper", "copies", "cap", "agreement"],
+)
+def test_dry_run_shows_each_deltas_weight_share(cli, fast_args, toy_plain, tmp_path, extra):
+    base = ["retrieve", *toy_plain.args(), "--expert-episodes", "0-2", "--gamma", "0.8", *fast_args, *extra]
     result = cli([*base, "--delta", "0.5", "0.9", "--dry-run", "--output-root", tmp_path / "dry"])
     assert result.rc == 0, result.err
     header, *rows = [line for line in result.out.splitlines() if "retrieved per step" in line or "%" in line]
     assert "weight share" in header and [row.split()[0] for row in rows] == ["0.5", "0.9"]
     dry_share = float(rows[1].split("%")[0].split()[-1])
     assert cli([*base, "--delta", "0.9", "--output-root", tmp_path / "out"]).rc == 0
-    written = json.loads((tmp_path / "out" / REPORT_NAME).read_text())["output"]["retrieved_weight_share"]
-    assert abs(dry_share - 100 * written) <= 0.5  # the same search, the table rounds to whole percent
+    output = json.loads((tmp_path / "out" / REPORT_NAME).read_text())["output"]
+    if extra and extra[0] == "--min-expert-frame-share":
+        assert output["expert_copies"] > 1  # the dry run has to count every copy to agree
+    assert abs(dry_share - 100 * output["retrieved_weight_share"]) <= 0.5  # the table rounds to whole percent
 
 
 @pytest.mark.parametrize(
