@@ -558,17 +558,20 @@ def per_task_table(
 
 
 def delta_flag(method: str) -> tuple[str, str] | None:
-    """(encoder, δ) of a retrieval method whose flags set only the encoder and δ (δ "default" when unset);
-    None for any other method (ILID-style, action agreement, the expert-part control, ...)."""
+    """(encoder, δ) of a retrieval method whose flags set only the encoder and δ (δ "default" when unset),
+    and with ``--delta auto`` its criterion; None for any other method (ILID-style, action agreement, the
+    expert-part control, ...)."""
     flags = RETRIEVAL_METHODS.get(method)
     if (
         flags is None
         or method in EXPERT_PART_METHODS
         or len(flags) % 2
-        or not set(flags[::2]) <= {"--encoder", "--delta"}
+        or not set(flags[::2]) <= {"--encoder", "--delta", "--delta-criterion"}
     ):
         return None
     values = dict(zip(flags[::2], flags[1::2], strict=True))
+    if "--delta-criterion" in values and values.get("--delta") != "auto":
+        return None
     default_encoder = next(f.default for f in fields(RetrieveOptions) if f.name == "encoder")
     return values.get("--encoder", default_encoder), values.get("--delta", "default")
 

@@ -81,6 +81,8 @@ def test_tables_render():
 def test_delta_table_compares_auto_with_the_best_fixed_delta_of_its_encoder(monkeypatch):
     variants = {
         "auto": ["--encoder", "world_model", "--delta", "auto"],
+        "spread": ["--encoder", "world_model", "--delta", "auto", "--delta-criterion", "expert_spread"],
+        "odd": ["--encoder", "world_model", "--delta", "0.9", "--delta-criterion", "expert_spread"],
         "d0.9": ["--encoder", "world_model", "--delta", "0.9"],
         "none_d0.5": ["--encoder", "none", "--delta", "0.5"],
         "agree": ["--encoder", "world_model", "--action-agreement"],
@@ -95,6 +97,8 @@ def test_delta_table_compares_auto_with_the_best_fixed_delta_of_its_encoder(monk
         "agree": ([80, 90], 0.95),
         "ilid": ([70, 80], 0.0),
         "auto": ([30, 34], 0.99),
+        "spread": ([10, 12], 0.7),
+        "odd": ([99, 99], 0.9),
     }
     results = [
         {"task": "t", "method": m, "seed": s, "success": v, "retrieval": {"delta": d}}
@@ -103,10 +107,12 @@ def test_delta_table_compares_auto_with_the_best_fixed_delta_of_its_encoder(monk
     ]
     assert pb.delta_flag("sbr_world_model") == ("world_model", "default")
     assert pb.delta_flag("ilid") is None and pb.delta_flag("agree") is None
+    assert pb.delta_flag("odd") is None  # a criterion without --delta auto is not a fixed δ
     table = pb.delta_table(results, ["t"], list(runs))
-    # best fixed δ of the world model: d0.9 (45), not none_d0.5 (another encoder) nor agree (another rule)
+    # best fixed δ of the world model: d0.9 (45), not none_d0.5 (another encoder), agree (another rule) or odd
     assert table[2] == "| auto | t | d0.9: 45.0 ± 5.0 | 32.0 ± 2.0 | 0.99 | -13.0 ± 5.4 worse |"
-    assert len(table) == 3
+    assert table[3] == "| spread | t | d0.9: 45.0 ± 5.0 | 11.0 ± 1.0 | 0.7 | -34.0 ± 5.1 worse |"
+    assert len(table) == 4
     assert pb.delta_table(results, ["t"], ["sbr_world_model", "d0.9"]) == []
 
 
