@@ -642,6 +642,13 @@ def timing_table(results: list[dict]) -> list[str]:
     return lines
 
 
+def method_colors(plt, n: int) -> list[tuple[float, ...]]:
+    """One bar colour per method: matplotlib's default cycle repeats after 10, so more take tab20 (and
+    repeat only past 20)."""
+    palette = plt.get_cmap("tab10" if n <= 10 else "tab20").colors
+    return [palette[i % len(palette)] for i in range(n)]
+
+
 def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) -> bool:
     try:
         import matplotlib
@@ -654,6 +661,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     # Bars narrow instead of the figure widening past 16 in; the legend goes below, in columns.
     fig, ax = plt.subplots(figsize=(min(16.0, 2.2 + 1.6 * len(tasks) * max(1, len(methods)) / 3), 4.2))
     width = 0.8 / max(1, len(methods))
+    colors = method_colors(plt, len(methods))
     for j, m in enumerate(methods):
         means, ses = [], []
         for t in tasks:
@@ -661,7 +669,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
             means.append(mu)
             ses.append(se or 0.0)
         x = np.arange(len(tasks)) + (j - (len(methods) - 1) / 2) * width
-        ax.bar(x, means, width, yerr=ses, capsize=3, label=LABELS[m])
+        ax.bar(x, means, width, yerr=ses, capsize=3, label=LABELS[m], color=colors[j])
         for t_i, t in enumerate(tasks):
             pts = [r["success"] for r in results if r["task"] == t and r["method"] == m]
             ax.scatter([x[t_i]] * len(pts), pts, color="k", s=8, zorder=3)
@@ -670,8 +678,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     ax.set_ylim(0, 100)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(4, max(1, len(methods))))
     ax.set_title("baku_sbr success (mean ± SE over seeds; dots: seeds)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return True
 

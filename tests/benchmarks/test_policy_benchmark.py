@@ -308,3 +308,16 @@ def test_expert_part_control_trains_on_the_outputs_expert_episodes_alone(
     assert seen["ep"] == trained_on and result["success"] == 40.0
     assert pb.delta_flag(method) == (None if trained_on else ("world_model", "default"))
     assert (method in pb.DEFAULT_METHODS) == (trained_on is None)
+
+
+def test_plot_gives_every_method_its_own_colour(tmp_path):
+    import matplotlib.pyplot as plt
+
+    for n in (3, 10, 14, 20):
+        assert len(set(pb.method_colors(plt, n))) == n
+    results = [
+        {"task": "t", "method": m, "seed": 0, "success": 10.0 * i}
+        for i, m in enumerate(["bc_exp", "bc_all", "ilid"])
+    ]
+    assert pb.plot(results, ["t"], ["bc_exp", "bc_all", "ilid"], tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 0
