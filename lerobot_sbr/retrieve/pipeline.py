@@ -160,7 +160,7 @@ def run_retrieve(opts: RetrieveOptions) -> RetrieveOutcome | None:
     )
     if target is None:
         outcome.expert_copies = {
-            d: planned_output(pool, r, opts)[2] for d, r in results.items() if r.num_retrieved
+            d: prepare_output(pool, r, opts)[2] for d, r in results.items() if r.num_retrieved
         }
         report.timings_s = _rounded(timings)
         return outcome
@@ -403,7 +403,7 @@ def handle_output_episodes(
         ``source_episode`` say which dataset and episode it comes from).
     """
     _check_retrieved(result, opts)
-    segments, step_by_frame, copies = planned_output(pool, result, opts)
+    segments, step_by_frame, copies = prepare_output(pool, result, opts)
     rows = pool.imperfect_rows
     episode, frame = pool.training_episodes[rows], pool.frame_index[rows]
     episodes = _expert_output_episodes(pool) * copies
@@ -431,10 +431,10 @@ def handle_output_episodes(
     return order_output_episodes(episodes), by_source
 
 
-def planned_output(
+def prepare_output(
     pool: Pool, result: SearchResult, opts: RetrieveOptions
 ) -> tuple[list[Segment], dict[int, dict[int, int]], int]:
-    """What one δ's output holds beside the experts, and the weights it gets.
+    """Prepares one δ's output: what it holds beside the experts, and the weights it gets.
 
     Applies ``--action-agreement`` and ``--max-retrieved-share`` to ``result.weight``, so that a dry run
     shows the weights the output would be written with.
