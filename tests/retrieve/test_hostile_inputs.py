@@ -595,16 +595,18 @@ def test_push_offline_keeps_the_summary_and_passes_private_and_branch(
 # ------------------------------------------------------------------------------------------------------
 
 
-def test_runs_leave_nothing_in_the_datasets_cache(cli, fast_args, toy_plain, copy_dataset, tmp_path):
+def test_runs_leave_nothing_in_the_datasets_cache(
+    cli, fast_args, toy_plain, copy_dataset, tmp_path, monkeypatch
+):
     import datasets.config
 
     source = copy_dataset(toy_plain)  # files the cache has never seen: without the fix, a new entry
-    cache = Path(datasets.config.HF_DATASETS_CACHE)
-    before = set(os.listdir(cache)) if cache.exists() else set()
+    # This test's own cache folder: other processes on the machine (a second test run) write to the shared one.
+    cache = tmp_path / "datasets_cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     result = retrieve(cli, fast_args, source, tmp_path / "out", *EXPERTS, "--delta", "0.9", "--dry-run")
     assert result.rc == 0, result.err
-    after = set(os.listdir(cache)) if cache.exists() else set()
-    assert after - before == set()
+    assert not cache.exists() or not os.listdir(cache)
     assert Path(datasets.config.HF_DATASETS_CACHE) == cache
 
 
