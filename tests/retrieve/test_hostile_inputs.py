@@ -601,7 +601,7 @@ def test_runs_leave_nothing_in_the_datasets_cache(
     import datasets.config
 
     source = copy_dataset(toy_plain)  # files the cache has never seen: without the fix, a new entry
-    # This test's own cache folder: other processes on the machine (a second test run) write to the shared one.
+    # This test's own cache folder: other processes (a second test run) write to the shared one.
     cache = tmp_path / "datasets_cache"
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", cache)
     result = retrieve(cli, fast_args, source, tmp_path / "out", *EXPERTS, "--delta", "0.9", "--dry-run")
