@@ -642,10 +642,12 @@ def timing_table(results: list[dict]) -> list[str]:
     return lines
 
 
-def method_colors(plt, n: int) -> list[tuple[float, ...]]:
+def method_colors(n: int) -> list[tuple[float, ...]]:
     """One bar colour per method: matplotlib's default cycle repeats after 10, so more take tab20 (and
     repeat only past 20)."""
-    palette = plt.get_cmap("tab10" if n <= 10 else "tab20").colors
+    from matplotlib import colormaps
+
+    palette = colormaps["tab10" if n <= 10 else "tab20"].colors
     return [palette[i % len(palette)] for i in range(n)]
 
 
@@ -661,7 +663,7 @@ def plot(results: list[dict], tasks: list[str], methods: list[str], path: Path) 
     # Bars narrow instead of the figure widening past 16 in; the legend goes below, in columns.
     fig, ax = plt.subplots(figsize=(min(16.0, 2.2 + 1.6 * len(tasks) * max(1, len(methods)) / 3), 4.2))
     width = 0.8 / max(1, len(methods))
-    colors = method_colors(plt, len(methods))
+    colors = method_colors(len(methods))
     for j, m in enumerate(methods):
         means, ses = [], []
         for t in tasks:

@@ -311,10 +311,8 @@ def test_expert_part_control_trains_on_the_outputs_expert_episodes_alone(
 
 
 def test_plot_gives_every_method_its_own_colour(tmp_path):
-    import matplotlib.pyplot as plt
-
     for n in (3, 10, 14, 20):
-        assert len(set(pb.method_colors(plt, n))) == n
+        assert len(set(pb.method_colors(n))) == n
     results = [
         {"task": "t", "method": m, "seed": 0, "success": 10.0 * i}
         for i, m in enumerate(["bc_exp", "bc_all", "ilid"])
