@@ -254,6 +254,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, help="A subset of the config's seeds.")
     p.add_argument("--jobs", type=int, help="Runs side by side (default: the config's).")
     p.add_argument("--report-only", action="store_true", help="Write the report from the cached runs.")
+    p.add_argument(
+        "--resume-from",
+        help="A committed results JSON (benchmarks/results/paper_*.json): its runs are written into the work "
+        "folder's cache first (never over a cached run), so a fresh clone continues a partial grid.",
+    )
     p.add_argument("--results-dir", default=str(REPO / "benchmarks" / "results"))
     return p
 
@@ -264,9 +269,30 @@ def cached_results(cfg: PaperConfig) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(runs.glob("*/*/seed*/result.json"))]
 
 
+def resume_from(cfg: PaperConfig, results_json: Path) -> int:
+    """Write the runs of a results JSON into the cache where none is cached; returns how many were written.
+
+    Refused (exit 2) when the file's config is not this config: its runs would not be this grid's."""
+    saved = json.loads(results_json.read_text())
+    if saved.get("config", {}).get("name") != cfg.name or saved["config"].get("data_seed") != cfg.data_seed:
+        message = f"error: {results_json} holds runs of another config; pass the one this config wrote"
+        print(message, file=sys.stderr)
+        raise SystemExit(2)
+    written = 0
+    for run in saved["results"]:
+        run_dir = REPO / cfg.work_dir / "runs" / run["task"] / run["method"] / f"seed{run['seed']}"
+        if not (run_dir / "result.json").exists():
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "result.json").write_text(json.dumps(run, indent=2))
+            written += 1
+    return written
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = PaperConfig.load(args.config)
+    if args.resume_from:
+        print(f"Resumed {resume_from(cfg, Path(args.resume_from))} runs from {args.resume_from}", flush=True)
     command = "python benchmarks/paper_benchmark.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if not args.report_only:
         tasks = args.tasks or cfg.tasks

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from benchmarks.mlp_protocol import MLPConfig, TrainingFrames, train_mlp
-from benchmarks.paper_benchmark import METHODS, PaperConfig, main
+from benchmarks.paper_benchmark import METHODS, PaperConfig, main, resume_from
 from benchmarks.paper_report import score_table, task_means, verdict_table
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "benchmark"
@@ -27,6 +27,22 @@ def test_unknown_config_keys_are_refused(tmp_path):
     path.write_text(json.dumps({"name": "x", "regime": "maze", "tasks": ["umaze"], "stepz": 3}))
     with pytest.raises(SystemExit, match="stepz"):
         PaperConfig.load(path)
+
+
+def test_resume_from_fills_the_cache_and_never_overwrites(tmp_path):
+    cfg = PaperConfig(name="x", regime="maze", tasks=["umaze"], work_dir=str(tmp_path / "work"))
+    run = {"task": "umaze", "method": "sbr", "seed": 3, "score": 1.0, "scores_by_steps": {"5": 1.0}}
+    saved = tmp_path / "paper_x.json"
+    saved.write_text(json.dumps({"config": {"name": "x", "data_seed": 0}, "results": [run]}))
+    assert resume_from(cfg, saved) == 1
+    cached = tmp_path / "work" / "runs" / "umaze" / "sbr" / "seed3" / "result.json"
+    assert json.loads(cached.read_text()) == run
+    cached.write_text(json.dumps(run | {"score": 2.0}))
+    assert resume_from(cfg, saved) == 0 and json.loads(cached.read_text())["score"] == 2.0
+    saved.write_text(json.dumps({"config": {"name": "other", "data_seed": 0}, "results": [run]}))
+    with pytest.raises(SystemExit) as exc:
+        resume_from(cfg, saved)
+    assert exc.value.code == 2
 
 
 def _frames(n: int, seed: int) -> TrainingFrames:
