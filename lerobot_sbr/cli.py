@@ -29,6 +29,8 @@ COMMANDS = {
     "inspect": (add_inspect_parser, inspect_command),
     "add-sbr-columns": (add_add_sbr_columns_parser, add_sbr_columns_command),
 }
+# Subcommands whose arguments (everything after the name) go to draccus.
+DRACCUS_COMMANDS = ("retrieve", "make-dataset")
 NOISY_LOGGERS = ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec")
 
 
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if args.command == "retrieve":  # draccus parses the rest (lerobot_sbr.retrieve.command)
+    if args.command in DRACCUS_COMMANDS:  # draccus parses the rest (e.g. lerobot_sbr.retrieve.command)
         args.rest = rest
     elif rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

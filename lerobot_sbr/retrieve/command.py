@@ -40,8 +40,10 @@ def add_retrieve_parser(sub) -> argparse.ArgumentParser:
     )
 
 
-def _config_path_arg(argv: list[str]) -> tuple[str | None, list[str]]:
-    """The ``--config_path`` value and the arguments without it."""
+def config_path_arg(
+    argv: list[str], example: str = "configs/retrieve/toy_reach.json"
+) -> tuple[str | None, list[str]]:
+    """The ``--config_path`` value and the arguments without it (``example``: a file for the message)."""
     path, rest, i = None, [], 0
     while i < len(argv):
         arg = argv[i]
@@ -49,9 +51,7 @@ def _config_path_arg(argv: list[str]) -> tuple[str | None, list[str]]:
             path = arg.split("=", 1)[1]
         elif arg == "--config_path":
             if i + 1 >= len(argv):
-                raise SBRError(
-                    "--config_path needs a file, e.g. --config_path=configs/retrieve/toy_reach.json."
-                )
+                raise SBRError(f"--config_path needs a file, e.g. --config_path={example}.")
             path, i = argv[i + 1], i + 1
         else:
             rest.append(arg)
@@ -79,18 +79,36 @@ def _engine_error(error: BaseException) -> SBRError | None:
 
 def _parse(argv: list[str]) -> RetrieveConfig:
     """draccus's parse of ``argv``, any error as one :class:`SBRError`."""
+    return parse_tree(RetrieveConfig, argv, PROG)
+
+
+def parse_tree(cls: type, argv: list[str], prog: str, file_values: dict[str, Any] | None = None) -> Any:
+    """draccus's parse of dotted arguments ``argv`` into the config tree ``cls`` of the command ``prog``,
+    any error as one :class:`SBRError`; ``file_values`` (a checked ``--config_path`` mapping,
+    :func:`~.config_file.read_config_file`) sit under the command line's values."""
+    if file_values is None:
+        return _draccus_parse(cls, argv, prog)
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as tmp:
+        json.dump(file_values, tmp)
+    try:
+        return _draccus_parse(cls, ["--config_path", tmp.name, *argv], prog)
+    finally:
+        os.unlink(tmp.name)
+
+
+def _draccus_parse(cls: type, argv: list[str], prog: str) -> Any:
     stderr = io.StringIO()
     try:
         with contextlib.redirect_stderr(stderr):
-            return draccus.parse(RetrieveConfig, args=argv, prog=PROG, exit_on_error=False)
+            return draccus.parse(cls, args=argv, prog=prog, exit_on_error=False)
     except SystemExit:
-        raise SBRError(f"{_error_line(stderr.getvalue())}; see `{PROG} --help`.") from None
+        raise SBRError(f"{_error_line(stderr.getvalue())}; see `{prog} --help`.") from None
     except Exception as e:  # draccus raises ArgumentError, DecodingError, ParsingError, DraccusException
         found = _engine_error(e)
         if found is not None:
             raise found from e
         text = " ".join(str(e).split())
-        raise SBRError(f"{text}; see `{PROG} --help` for the keys and their types.") from e
+        raise SBRError(f"{text}; see `{prog} --help` for the keys and their types.") from e
 
 
 def parse_config(argv: list[str]) -> RetrieveConfig:
@@ -107,17 +125,12 @@ def parse_config_and_keys(argv: list[str]) -> tuple[RetrieveConfig, set[str]]:
     """:func:`parse_config`, and the dotted keys the arguments and the ``--config_path`` file give (in
     either spelling; :func:`~.unused_flags.given_keys`)."""
     argv = list(argv)
-    path, translated = _config_path_arg(translate_argv(argv))
+    path, translated = config_path_arg(translate_argv(argv))
     if path is None:
         return _parse(translated), given_keys(argv)
     values = read_config_file(path)
     given = given_keys(argv, values) | file_legacy_keys(path)
-    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as tmp:
-        json.dump(values, tmp)
-    try:
-        return _parse(["--config_path", tmp.name, *translated]), given
-    finally:
-        os.unlink(tmp.name)
+    return parse_tree(RetrieveConfig, translated, PROG, values), given
 
 
 def config_from_args(argv: list[str]) -> RetrieveConfig:

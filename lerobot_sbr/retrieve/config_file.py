@@ -20,7 +20,7 @@ import draccus
 
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.retrieve.config import RetrieveConfig
-from lerobot_sbr.retrieve.legacy import translate_mapping
+from lerobot_sbr.retrieve.legacy import Alias, translate_mapping
 
 # Keys that hold a folder: relative to the file's folder.
 PATH_KEYS = ("dataset.root", "expert.root", "priors.roots", "output.root", "camera_features.cache_dir")
@@ -88,8 +88,9 @@ def _check_item(value: Any, hint: Any, key: str, where: str) -> Any:
     return float(value) if hint is float else value
 
 
-def _check(cls: type, values: Any, prefix: str, where: str) -> dict:
-    """``values`` checked against the dataclass ``cls`` (nulls dropped: the defaults)."""
+def _check(cls: type, values: Any, prefix: str, where: str, prog: str = "lerobot-sbr retrieve") -> dict:
+    """``values`` checked against the dataclass ``cls`` (nulls dropped: the defaults); ``prog`` is the
+    command whose ``--help`` lists the fields."""
     if not isinstance(values, dict):
         raise SBRError(f"{where}: {prefix or 'the file'!r} must be a mapping, got {values!r}.")
     if issubclass(cls, draccus.ChoiceRegistry) and cls._choice_registry:
@@ -105,17 +106,17 @@ def _check(cls: type, values: Any, prefix: str, where: str) -> dict:
         if name not in names:
             raise SBRError(
                 f"{where}: unknown key {key!r}; keys are the config tree's fields or the old flag names "
-                "with '_' for '-' (`lerobot-sbr retrieve --help` lists the fields)."
+                f"with '_' for '-' (`{prog} --help` lists the fields)."
             )
         if value is not None:
-            checked[name] = _check_value(value, hints[name], key, where)
+            checked[name] = _check_value(value, hints[name], key, where, prog)
     return checked
 
 
-def _check_value(value: Any, hint: Any, key: str, where: str) -> Any:
+def _check_value(value: Any, hint: Any, key: str, where: str, prog: str = "lerobot-sbr retrieve") -> Any:
     hint, _ = _optional(hint)
     if isinstance(hint, type) and is_dataclass(hint):
-        return _check(hint, value, key, where)
+        return _check(hint, value, key, where, prog)
     if typing.get_origin(hint) is list:
         items = value if isinstance(value, list) else [value]
         if not items:
@@ -145,9 +146,29 @@ def _resolve(values: dict, key: str, folder: Path, always: bool) -> None:
     node[last] = [resolve(v) for v in value] if isinstance(value, list) else resolve(value)
 
 
-def read_config_file(path: str | Path) -> dict[str, Any]:
+def check_mapping(cls: type, values: Any, where: str, prog: str) -> dict[str, Any]:
+    """``values``, a nested mapping of the config tree ``cls`` (a dataclass), type-checked as a
+    ``--config_path`` file's are (nulls dropped: the defaults).
+
+    Raises:
+        SBRError: Not a mapping, an unknown key or a value of the wrong type; the message starts with
+            ``where`` and points at ``prog --help``.
+    """
+    return _check(cls, values, "", where, prog)
+
+
+def read_config_file(
+    path: str | Path,
+    cls: type = RetrieveConfig,
+    aliases: dict[str, Alias] | None = None,
+    path_keys: tuple[str, ...] = PATH_KEYS,
+    prog: str = "lerobot-sbr retrieve",
+) -> dict[str, Any]:
     """The nested, type-checked values of a ``--config_path`` file, with relative paths resolved against
     the file's folder.
+
+    ``cls``, ``aliases`` (its old flat names, :func:`~.legacy.translate_mapping`), ``path_keys`` (keys
+    that hold a folder) and ``prog`` describe another command's tree; the defaults are retrieve's.
 
     Raises:
         SBRError: The file cannot be read, is not a mapping, has an unknown key or a value of the wrong
@@ -162,11 +183,11 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
             f"{where} must hold a {kind} of config values, like "
             f'{{"search": {{"delta": 0.9}}}} (it holds a {type(values).__name__}).'
         )
-    values = _check(RetrieveConfig, translate_mapping(values, where), "", where)
+    values = _check(cls, translate_mapping(values, where, aliases), "", where, prog)
     folder = path.resolve().parent
-    for key in PATH_KEYS:
+    for key in path_keys:
         _resolve(values, key, folder, always=True)
-    for key in FILE_OR_REPO_KEYS:
+    for key in FILE_OR_REPO_KEYS if cls is RetrieveConfig else ():
         _resolve(values, key, folder, always=False)
     return values
 

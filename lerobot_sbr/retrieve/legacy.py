@@ -106,12 +106,14 @@ ALIASES: dict[str, Alias] = {
 SAME = ("device", "seed")
 
 
-def alias_of(arg: str) -> tuple[str, Alias] | None:
-    """The old flag ``arg`` names (``--repo-id`` or ``--repo_id``, without ``=value``), if it is one."""
+def alias_of(arg: str, aliases: dict[str, Alias] | None = None) -> tuple[str, Alias] | None:
+    """The old flag ``arg`` names (``--repo-id`` or ``--repo_id``, without ``=value``), if it is one of
+    ``aliases`` (default: retrieve's :data:`ALIASES`)."""
+    aliases = ALIASES if aliases is None else aliases
     if not arg.startswith("--") or "." in arg.split("=", 1)[0]:
         return None
     name = arg[2:].split("=", 1)[0].replace("-", "_")
-    return (name, ALIASES[name]) if name in ALIASES else None
+    return (name, aliases[name]) if name in aliases else None
 
 
 def _values(argv: list[str], i: int, kind: str) -> tuple[list[str], int]:
@@ -131,9 +133,12 @@ def _values(argv: list[str], i: int, kind: str) -> tuple[list[str], int]:
     return argv[i + 1 : end], end
 
 
-def translate_argv(argv: list[str]) -> list[str]:
+def translate_argv(argv: list[str], aliases: dict[str, Alias] | None = None) -> list[str]:
     """``argv`` with every old flag rewritten into dotted ``--key=value`` arguments (others kept as they
     are; ``--config`` becomes ``--config_path``).
+
+    ``aliases`` is another command's map of old flags (default: retrieve's :data:`ALIASES`); the rules tied
+    to retrieve's own flag names (δ, the expert rule, the camera weights) only touch those names.
 
     Raises:
         SBRError: A removed flag, an old flag without its value, or two expert rules.
@@ -147,7 +152,7 @@ def translate_argv(argv: list[str]) -> list[str]:
             out.append(arg.replace("--config", "--config_path", 1))
             i += 1
             continue
-        found = alias_of(arg)
+        found = alias_of(arg, aliases)
         if found is None:
             out.append(arg)
             i += 1
@@ -159,20 +164,24 @@ def translate_argv(argv: list[str]) -> list[str]:
     return [f"--{key}={_text(value)}" for key, value in keys.items()] + out
 
 
-def translate_mapping(values: dict[str, Any], source: str) -> dict[str, Any]:
+def translate_mapping(
+    values: dict[str, Any], source: str, aliases: dict[str, Alias] | None = None
+) -> dict[str, Any]:
     """A flat ``--config`` mapping (old flag names with '_' for '-') as the nested mapping of the tree;
-    keys that are not old flag names (groups, ``device``, ``seed``) are kept as they are."""
+    keys that are not old flag names (groups, ``device``, ``seed``) are kept as they are. ``aliases`` as
+    in :func:`translate_argv`."""
+    aliases = ALIASES if aliases is None else aliases
     keys: dict[str, Any] = {}
     nested: dict[str, Any] = {}
     for name, value in values.items():
-        if name not in ALIASES or isinstance(
+        if name not in aliases or isinstance(
             value, dict
         ):  # "search": {...} is the group, "search": "trace" the old flag
             nested[name] = value
             continue
         if value is None:
             continue
-        alias = ALIASES[name]
+        alias = aliases[name]
         if alias.kind in ("switch", "negate"):
             if not isinstance(value, bool):
                 raise SBRError(

@@ -1,162 +1,188 @@
-"""The `lerobot-sbr make-dataset` subcommand: its arguments and handlers (toy-reach, MetaWorld, PointMaze).
+"""The `lerobot-sbr make-dataset` subcommand: draccus parses its arguments into a
+:class:`~lerobot_sbr.sim.make_dataset_config.MakeDatasetConfig` (with ``--config_path`` and command-line
+overrides), then the chosen generator writes the dataset.
 
-The generators (:mod:`lerobot_sbr.sim.toy_reach`, :mod:`lerobot_sbr.sim.metaworld_data`,
-:mod:`lerobot_sbr.sim.pointmaze_data`) are imported when the command runs, so building the parser imports
-neither MetaWorld nor MuJoCo.
+The old spellings (``make-dataset metaworld --task pick-place-v3 --n-expert 10 --out DIR``) are rewritten
+by retrieve's :func:`~lerobot_sbr.retrieve.legacy.translate_argv` with this command's aliases; config files
+are read and parse errors worded by the same code as retrieve's. The generators
+(:mod:`lerobot_sbr.sim.toy_reach`, :mod:`lerobot_sbr.sim.metaworld_data`,
+:mod:`lerobot_sbr.sim.pointmaze_data`) are imported when the command runs, so parsing imports neither
+MetaWorld nor MuJoCo.
 """
 
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
+import contextlib
+import re
+
+import draccus
 
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.retrieve.command import config_path_arg, parse_tree
+from lerobot_sbr.retrieve.config_file import read_config_file
+from lerobot_sbr.retrieve.legacy import alias_of, translate_argv
+from lerobot_sbr.sim.make_dataset_config import (
+    ALIASES,
+    PROG,
+    GeneratorConfig,
+    MakeDatasetConfig,
+    MetaWorldGenerator,
+    PointMazeGenerator,
+    ToyReachGenerator,
+    generator_fields,
+)
 
-if TYPE_CHECKING:
-    from lerobot_sbr.sim.metaworld_data import MetaWorldDataConfig
-
-METAWORLD_FLAGS = ("task", "cameras", "mix", "episode_length")
-POINTMAZE_FLAGS = ("maze",)
+HELP = ("-h", "--help")
+EXAMPLE_FILE = "configs/make_dataset/pointmaze_umaze.yaml"
+_GENERATOR_KEY = re.compile(r"--generator\.([A-Za-z_]+)(=|$)")
 
 
 def add_make_dataset_parser(sub) -> argparse.ArgumentParser:
-    """Adds ``make-dataset`` to the `lerobot-sbr` subparsers ``sub``; returns its parser."""
-    p = sub.add_parser("make-dataset", help="Generate a mixed-quality LeRobotDataset (the embedded default).")
-    p.add_argument(
-        "kind",
-        choices=["toy-reach", "metaworld", "pointmaze"],
-        help="toy-reach: a 2-D point arm reaching a goal (no mujoco); metaworld: a MetaWorld task with its "
-        "scripted expert and imperfect episodes; pointmaze: D4RL maze2d-style navigation, planner experts "
-        "to the maze's goal and random-goal planner episodes (both need the [sim] extra).",
+    """Adds ``make-dataset`` to the `lerobot-sbr` subparsers ``sub``; its arguments go to draccus."""
+    return sub.add_parser(
+        "make-dataset",
+        add_help=False,
+        help="Generate a mixed-quality LeRobotDataset: toy-reach (no simulator), metaworld or pointmaze.",
+        description="Generate a mixed-quality LeRobotDataset v3: expert episodes first, then imperfect ones.",
     )
-    p.add_argument("--out", required=True, help="Folder to write the dataset to.")
-    p.add_argument("--repo-id", help="Default lerobot_sbr/toy_reach, or lerobot_sbr/metaworld_<task>.")
-    p.add_argument("--n-expert", type=int, help="Expert episodes (default: toy-reach 10, metaworld 20).")
-    p.add_argument(
-        "--n-imperfect", type=int, help="Imperfect episodes (default: toy-reach 40, metaworld 100)."
+
+
+def _kind_first(argv: list[str]) -> list[str]:
+    """``argv`` with the kind (``metaworld --task ...``, the old positional spelling, anywhere that is not
+    a flag's value) as ``--generator.type``.
+
+    Raises:
+        SBRError: The first argument is neither a flag nor a known kind.
+    """
+    kinds = GeneratorConfig.get_known_choices()
+    if argv and not argv[0].startswith("-") and argv[0] not in kinds:
+        raise SBRError(f"unknown kind {argv[0]!r}; choose one of {', '.join(kinds)}.")
+    for i, arg in enumerate(argv):
+        if arg in kinds and (i == 0 or not _takes_value(argv[i - 1])):
+            return [f"--generator.type={arg}", *argv[:i], *argv[i + 1 :]]
+    return argv
+
+
+def _takes_value(arg: str) -> bool:
+    """Whether the argument after ``arg`` is its value (a flag without ``=`` that is not a switch)."""
+    if not arg.startswith("--") or "=" in arg:
+        return False
+    found = alias_of(arg, ALIASES)
+    return found is None or found[1].kind != "switch"
+
+
+def _chosen_kind(argv: list[str], file_values: dict | None) -> str | None:
+    """The ``--generator.type`` the arguments (the last one wins) or the file give."""
+    kind = ((file_values or {}).get("generator") or {}).get("type")
+    for arg in argv:
+        if arg.startswith("--generator.type="):
+            kind = arg.split("=", 1)[1]
+    return kind
+
+
+def _refuse_other_kinds_fields(argv: list[str], kind: str | None) -> None:
+    """A ``--generator.<field>`` that the chosen kind lacks, as one line naming the kinds that have it
+    (draccus's own message names neither)."""
+    if kind not in GeneratorConfig.get_known_choices():
+        return  # draccus words an unknown kind
+    own = set(generator_fields(kind)) | {"type"}
+    for arg in argv:
+        match = _GENERATOR_KEY.match(arg)
+        if match is None or match.group(1) in own:
+            continue
+        name = match.group(1)
+        owners = [k for k in GeneratorConfig.get_known_choices() if name in generator_fields(k)]
+        flag = f"--generator.{name}" + (f" (--{name.replace('_', '-')})" if name in ALIASES else "")
+        if owners:
+            raise SBRError(
+                f"{flag}: a {'/'.join(owners)} setting; {kind} does not take it ({kind} takes "
+                f"{', '.join(generator_fields(kind))})."
+            )
+        raise SBRError(f"{flag}: no generator has it; {kind} takes {', '.join(generator_fields(kind))}.")
+
+
+def config_from_args(argv: list[str]) -> MakeDatasetConfig:
+    """The validated config of ``make-dataset`` arguments: command-line values win over the
+    ``--config_path`` file's, which win over the defaults.
+
+    Raises:
+        SBRError: Any parse error (unknown key, another kind's field, wrong type, bad file) or invalid
+            value, as one line.
+    """
+    path, translated = config_path_arg(translate_argv(_kind_first(list(argv)), ALIASES), EXAMPLE_FILE)
+    values = None
+    if path is not None:
+        values = read_config_file(path, MakeDatasetConfig, ALIASES, ("output.root",), PROG)
+    _refuse_other_kinds_fields(translated, _chosen_kind(translated, values))
+    config = parse_tree(MakeDatasetConfig, translated, PROG, values)
+    config.validate()
+    return config
+
+
+def print_help() -> None:
+    """draccus's ``--help``: the generator kinds with their fields, the output and the seed."""
+    with contextlib.suppress(SystemExit):
+        draccus.parse(MakeDatasetConfig, args=["--help"], prog=PROG)
+    print(
+        "\nOld spellings still work: make-dataset KIND --out DIR --n-expert N --task T --mix A B ... "
+        "(lerobot_sbr/sim/make_dataset_config.py lists them)."
     )
-    p.add_argument(
-        "--image-size",
-        type=int,
-        help="Side of the rendered cameras, 0 for none (default: toy-reach 0, metaworld 64, at least 32).",
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--force", action="store_true", help="Replace an existing folder.")
-    mw = p.add_argument_group("metaworld only")
-    mw.add_argument("--task", help="MetaWorld v3 task (default pick-place-v3).")
-    mw.add_argument("--cameras", nargs="+", help="MetaWorld cameras to record (default: corner2 gripperPOV).")
-    mw.add_argument(
-        "--mix",
-        nargs="+",
-        help="Imperfect kinds, cycled in order (repeat one to weight it); default all of noisy_0.3 noisy_0.6 "
-        "noisy_1.0 wrong_goal failed_grasp random recovery (noisy_<σ> takes any σ > 0); detour (the expert "
-        "to another goal, then to the true one) only when named.",
-    )
-    mw.add_argument(
-        "--episode-length",
-        type=int,
-        help="metaworld: most frames per episode at 80 fps (default 200); pointmaze: frames of each "
-        "random-goal episode (default the maze's horizon: 300, 600 or 800).",
-    )
-    pm = p.add_argument_group("pointmaze only")
-    pm.add_argument("--maze", choices=["umaze", "medium", "large"], help="D4RL maze layout (default umaze).")
-    return p
 
 
 def make_dataset_command(args: argparse.Namespace) -> int:
-    """`lerobot-sbr make-dataset toy-reach|metaworld`."""
-    if args.kind == "metaworld":
-        _refuse_flags(args, POINTMAZE_FLAGS, "pointmaze", "metaworld")
-        return make_metaworld(args)
-    if args.kind == "pointmaze":
-        _refuse_flags(args, ("task", "cameras", "mix", "image_size"), "metaworld", "pointmaze")
-        return make_pointmaze(args)
-    _refuse_flags(args, POINTMAZE_FLAGS, "pointmaze", "toy-reach")
-    return make_toy_reach(args)
-
-
-def _refuse_flags(args: argparse.Namespace, names: tuple[str, ...], owner: str, kind: str) -> None:
-    """Raises SBRError when one of the flags ``names`` (another kind's) was given for ``kind``."""
-    given = [f for f in names if getattr(args, f, None) is not None]
-    if given:
-        flags = ", ".join("--" + f.replace("_", "-") for f in given)
-        raise SBRError(f"{flags}: {owner} flags; {kind} does not take them.")
-
-
-def _given(args: argparse.Namespace, name: str, default):
-    """``args.<name>``, or ``default`` when the flag was left at None (or ``args`` lacks it)."""
-    value = getattr(args, name, None)
-    return default if value is None else value
-
-
-def make_toy_reach(args: argparse.Namespace) -> int:
-    """`lerobot-sbr make-dataset toy-reach`: writes the dataset and prints where.
+    """Runs `lerobot-sbr make-dataset` on ``args.rest`` (the arguments after ``make-dataset``).
 
     Raises:
-        SBRError: A metaworld-only flag was given.
+        SBRError: Bad input (the CLI turns it into exit code 2).
     """
-    _refuse_flags(args, METAWORLD_FLAGS, "metaworld", "toy-reach")
-    from lerobot_sbr.sim.toy_reach import DEFAULT_REPO_ID, ToyReachConfig, write_toy_reach_dataset
+    argv = [str(a) for a in args.rest]
+    if any(a in HELP for a in argv):
+        print_help()
+        return 0
+    return make_dataset(config_from_args(argv))
 
-    defaults = ToyReachConfig()
-    repo_id = args.repo_id or DEFAULT_REPO_ID
-    config = ToyReachConfig(
-        n_expert=_given(args, "n_expert", defaults.n_expert),
-        n_imperfect=_given(args, "n_imperfect", defaults.n_imperfect),
-        image_size=args.image_size or 0,
-        seed=args.seed,
-    )
-    root = write_toy_reach_dataset(args.out, config, repo_id=repo_id, force=args.force)
-    print(f"Wrote {repo_id} to {root}: {config.n_expert} expert + {config.n_imperfect} imperfect episodes.")
+
+def make_dataset(config: MakeDatasetConfig) -> int:
+    """Writes the dataset ``config`` describes and prints what was written."""
+    generator = config.generator
+    if isinstance(generator, MetaWorldGenerator):
+        return make_metaworld(config)
+    if isinstance(generator, PointMazeGenerator):
+        return make_pointmaze(config)
+    if isinstance(generator, ToyReachGenerator):
+        return make_toy_reach(config)
+    raise SBRError(f"--generator.type={generator.type} has no writer.")
+
+
+def make_toy_reach(config: MakeDatasetConfig) -> int:
+    """`lerobot-sbr make-dataset toy-reach`: writes the dataset and prints where."""
+    from lerobot_sbr.sim.toy_reach import DEFAULT_REPO_ID, write_toy_reach_dataset
+
+    data = config.generator.generator_config(config.seed)
+    repo_id = config.output.repo_id or DEFAULT_REPO_ID
+    root = write_toy_reach_dataset(config.output.root, data, repo_id=repo_id, force=config.output.force)
+    print(f"Wrote {repo_id} to {root}: {data.n_expert} expert + {data.n_imperfect} imperfect episodes.")
     return 0
 
 
-def metaworld_config_from_args(args: argparse.Namespace) -> MetaWorldDataConfig:
-    """The generator config of `lerobot-sbr make-dataset metaworld`; flags left at None take the defaults.
-
-    Reads ``task``, ``n_expert``, ``n_imperfect``, ``image_size``, ``cameras`` (names, each may be
-    comma-separated), ``seed``, ``mix`` and ``episode_length`` (all optional on ``args``).
-    """
-    from lerobot_sbr.sim.metaworld_data import MetaWorldDataConfig, parse_mix
-
-    defaults = MetaWorldDataConfig()
-    cameras = getattr(args, "cameras", None)
-    if cameras is not None:
-        cameras = tuple(c.strip() for v in cameras for c in str(v).split(",") if c.strip())
-    mix = getattr(args, "mix", None)
-    return MetaWorldDataConfig(
-        task=_given(args, "task", defaults.task),
-        n_expert=_given(args, "n_expert", defaults.n_expert),
-        n_imperfect=_given(args, "n_imperfect", defaults.n_imperfect),
-        episode_length=_given(args, "episode_length", defaults.episode_length),
-        image_size=_given(args, "image_size", defaults.image_size),
-        cameras=defaults.cameras if cameras is None else cameras,
-        seed=_given(args, "seed", defaults.seed),
-        mix=defaults.mix if mix is None else parse_mix(mix),
-    )
-
-
-def make_metaworld(args: argparse.Namespace) -> int:
-    """`lerobot-sbr make-dataset metaworld`: writes the dataset, prints where and the success rates.
-
-    Uses ``args.out``, ``args.repo_id`` (None: ``lerobot_sbr/metaworld_<task>``), ``args.force`` and the
-    flags of :func:`metaworld_config_from_args`.
-    """
+def make_metaworld(config: MakeDatasetConfig) -> int:
+    """`lerobot-sbr make-dataset metaworld`: writes the dataset, prints where and the success rates."""
     import datasets
 
     from lerobot_sbr.sim.metaworld_data import LABELS_FILE, default_repo_id, write_metaworld_dataset
 
     datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise
-    config = metaworld_config_from_args(args)
-    repo_id = getattr(args, "repo_id", None) or default_repo_id(config.task)
-    report = write_metaworld_dataset(args.out, config, repo_id=repo_id, force=bool(getattr(args, "force", 0)))
-    n = config.n_expert + config.n_imperfect
+    data = config.generator.generator_config(config.seed)
+    repo_id = config.output.repo_id or default_repo_id(data.task)
+    report = write_metaworld_dataset(config.output.root, data, repo_id=repo_id, force=config.output.force)
+    n = data.n_expert + data.n_imperfect
     cams = "no cameras"
-    if config.image_size:
-        cams = f"cameras {', '.join(config.camera_names)} at {config.image_size}px"
+    if data.image_size:
+        cams = f"cameras {', '.join(data.camera_names)} at {data.image_size}px"
     print(
-        f"Wrote {repo_id} to {report.root}: {config.n_expert} expert + {config.n_imperfect} imperfect "
-        f"episodes of {config.task} ({cams}) in {report.seconds:.0f} s ({report.seconds / n:.2f} s/episode)."
+        f"Wrote {repo_id} to {report.root}: {data.n_expert} expert + {data.n_imperfect} imperfect "
+        f"episodes of {data.task} ({cams}) in {report.seconds:.0f} s ({report.seconds / n:.2f} s/episode)."
     )
     for kind, rate in report.labels["success_rate"].items():
         print(f"  {kind:<14} success {rate['successes']}/{rate['episodes']} ({100 * rate['rate']:.0f}%)")
@@ -164,27 +190,22 @@ def make_metaworld(args: argparse.Namespace) -> int:
     return 0
 
 
-def make_pointmaze(args: argparse.Namespace) -> int:
+def make_pointmaze(config: MakeDatasetConfig) -> int:
     """`lerobot-sbr make-dataset pointmaze`: writes the dataset, prints where and how many experts arrived."""
     import datasets
 
-    from lerobot_sbr.sim.pointmaze_data import LABELS_FILE, PointMazeDataConfig, write_pointmaze_dataset
+    from lerobot_sbr.sim.pointmaze_data import LABELS_FILE, write_pointmaze_dataset
 
     datasets.disable_progress_bars()
-    defaults = PointMazeDataConfig()
-    config = PointMazeDataConfig(
-        maze=_given(args, "maze", defaults.maze),
-        n_expert=_given(args, "n_expert", defaults.n_expert),
-        n_imperfect=_given(args, "n_imperfect", defaults.n_imperfect),
-        imperfect_length=_given(args, "episode_length", defaults.imperfect_length),
-        seed=_given(args, "seed", defaults.seed),
+    data = config.generator.generator_config(config.seed)
+    root, labels, seconds = write_pointmaze_dataset(
+        config.output.root, data, config.output.repo_id, config.output.force
     )
-    root, labels, seconds = write_pointmaze_dataset(args.out, config, args.repo_id, bool(args.force))
     experts = [e for e in labels["episodes"] if e["kind"] == "expert"]
     reached = sum(e["first_reach"] is not None for e in experts)
     frames = sum(e["length"] for e in labels["episodes"])
     print(
-        f"Wrote {config.n_expert} expert + {config.n_imperfect} random-goal episodes of the {config.maze} "
+        f"Wrote {data.n_expert} expert + {data.n_imperfect} random-goal episodes of the {data.maze} "
         f"maze ({frames} frames) to {root} in {seconds:.0f} s; {reached}/{len(experts)} experts reached "
         "the goal."
     )

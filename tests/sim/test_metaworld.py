@@ -10,7 +10,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -23,6 +22,11 @@ from conftest import VENV_BIN, tree_hashes  # noqa: E402
 
 from lerobot_sbr.errors import SBRError  # noqa: E402
 from lerobot_sbr.sim.command import make_metaworld  # noqa: E402
+from lerobot_sbr.sim.make_dataset_config import (  # noqa: E402
+    MakeDatasetConfig,
+    MakeDatasetOutput,
+    MetaWorldGenerator,
+)
 from lerobot_sbr.sim.metaworld_data import (  # noqa: E402
     KINDS,
     LABELS_FILE,
@@ -294,19 +298,11 @@ def test_plugin_discovery_registers_the_env_type():
 
 
 def test_make_dataset_entry_point_and_errors(tmp_path, capsys):
-    args = argparse.Namespace(
-        kind="metaworld",
-        task="push-v3",
-        n_expert=1,
-        n_imperfect=1,
-        out=str(tmp_path / "push"),
-        image_size=0,
-        cameras=None,
-        seed=0,
-        mix=["random"],
-        episode_length=30,
-        repo_id=None,
-        force=False,
+    args = MakeDatasetConfig(
+        generator=MetaWorldGenerator(
+            task="push-v3", n_expert=1, n_imperfect=1, image_size=0, mix=["random"], episode_length=30
+        ),
+        output=MakeDatasetOutput(root=str(tmp_path / "push")),
     )
     assert make_metaworld(args) == 0
     printed = capsys.readouterr().out
