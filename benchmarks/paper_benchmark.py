@@ -51,6 +51,8 @@ from benchmarks.mlp_protocol import MLPConfig, load_frames, train_mlp  # noqa: E
 from benchmarks.paper_report import write_report  # noqa: E402
 from benchmarks.policy_benchmark import BIN, run_cmd  # noqa: E402
 from lerobot_sbr.constants import REPORT_NAME  # noqa: E402
+from lerobot_sbr.errors import SBRError  # noqa: E402
+from lerobot_sbr.sim.make_dataset_config import data_settings, dotted_args  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -62,6 +64,19 @@ METHODS: dict[str, list[str] | None] = {
     "sbr": [],  # every retrieval default
     "sbr_none": ["--encoder", "none"],
     "sbr_auto": ["--delta", "auto"],
+}
+
+
+# The make-dataset keys the benchmark sets itself (not in a config's "data"), with the config key that does.
+_COMMON_SET_HERE = {
+    "generator.n_expert": "n_expert",
+    "generator.n_imperfect": "n_imperfect",
+    "seed": "data_seed",
+    "output": "work_dir",
+}
+DATA_SET_HERE = {
+    "maze": {"generator.maze": "tasks", **_COMMON_SET_HERE},
+    "cloned": {"generator.task": "tasks", **_COMMON_SET_HERE},
 }
 
 
@@ -85,7 +100,10 @@ class PaperConfig:
     report_steps: int | None = None  # the step count the tables report (default mlp.steps)
     eval_episodes: int = 50
     eval_seed: int = 1000
-    data_args: list[str] = field(default_factory=list)  # more make-dataset flags
+    # More make-dataset settings, as a part of its config tree, e.g. {"generator": {"mix": ["cloned"],
+    # "image_size": 0}} (checked on load; the kind, task/maze, counts, seed and output are the benchmark's)
+    data: dict = field(default_factory=dict)
+    data_args: list[str] = field(default_factory=list)  # more make-dataset flags (the older spelling)
     work_dir: str = "outputs/paper_benchmark"
     jobs: int = 1  # runs side by side in threads; start processes with disjoint --seeds instead
 
@@ -102,7 +120,16 @@ class PaperConfig:
             raise SystemExit(
                 f"{path}: unknown methods {bad}, regime {cfg.regime!r} or trainer {cfg.trainer!r}"
             )
+        try:
+            cfg.data = data_settings(cfg.data, cfg.kind, DATA_SET_HERE[cfg.regime], f"{path}: 'data'")
+        except SBRError as e:
+            raise SystemExit(str(e)) from None
         return cfg
+
+    @property
+    def kind(self) -> str:
+        """The make-dataset generator of the regime."""
+        return "pointmaze" if self.regime == "maze" else "metaworld"
 
     @property
     def mlp_config(self) -> MLPConfig:
@@ -124,7 +151,7 @@ def data_root(cfg: PaperConfig, task: str) -> tuple[Path, str]:
     kind = ["pointmaze", "--maze", task] if cfg.regime == "maze" else ["metaworld", "--task", task]
     cmd = [str(BIN / "lerobot-sbr"), "make-dataset", *kind, "--n-expert", str(cfg.n_expert)]
     cmd += ["--n-imperfect", str(cfg.n_imperfect), "--seed", str(cfg.data_seed), "--out", str(root)]
-    cmd += ["--repo-id", repo, "--force", *cfg.data_args]
+    cmd += ["--repo-id", repo, "--force", *dotted_args(cfg.data), *cfg.data_args]
     run_cmd(cmd, work / "logs" / f"make_{name}.log")
     return root, repo
 

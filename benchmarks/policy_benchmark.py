@@ -54,7 +54,9 @@ import numpy as np  # noqa: E402
 from benchmarks.common import markdown_row, markdown_rule, run_parallel, set_env_defaults  # noqa: E402
 from lerobot_sbr.constants import REPORT_NAME  # noqa: E402
 from lerobot_sbr.datasets.retrieval_output import RetrievalArrays, RetrievalReport  # noqa: E402
+from lerobot_sbr.errors import SBRError  # noqa: E402
 from lerobot_sbr.retrieve.config import RetrieveConfig  # noqa: E402
+from lerobot_sbr.sim.make_dataset_config import data_settings, dotted_args  # noqa: E402
 from lerobot_sbr.sim.metaworld_data import LABELS_FILE  # noqa: E402
 from lerobot_sbr.versions import package_versions  # noqa: E402
 
@@ -236,6 +238,12 @@ class BenchConfig:
     method_variants: dict[str, list[str]] = field(default_factory=dict)
     # Method -> its own training seeds (a subset of ``seeds``), e.g. fewer seeds for the side methods.
     method_seeds: dict[str, list[int]] = field(default_factory=dict)
+    # Methods whose retrieve flags were removed (issue 27), name -> why: their committed runs stay in the
+    # results and the report, their flags stay in method_variants as the record, and they never run again.
+    removed_methods: dict[str, str] = field(default_factory=dict)
+    # More make-dataset settings, as a part of its config tree, e.g. {"generator": {"mix": ["random"],
+    # "image_size": 64, "cameras": ["corner2"]}}; mix, image_size and cameras given here fill those keys.
+    data: dict = field(default_factory=dict)
 
     def seeds_of(self, method: str) -> list[int]:
         """The training seeds ``method`` runs with: its ``method_seeds`` entry, else ``seeds``."""
@@ -252,11 +260,20 @@ class BenchConfig:
             raise SystemExit(f"{path}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
         values.pop("comment", None)
         cfg = cls(**values)
+        cfg._take_data_settings(path)
         for name, flags in cfg.method_variants.items():
             if name in ALL_METHODS:
                 raise SystemExit(f"method_variants: {name!r} is a built-in method name.")
+            _check_variant(path, name, flags, cfg.removed_methods.get(name))
             RETRIEVAL_METHODS[name] = list(flags)
-            LABELS[name] = f"{name} ({' '.join(flags)})"
+            LABELS[name] = f"{name} ({' '.join(flags)})" + (
+                " [removed]" if name in cfg.removed_methods else ""
+            )
+        if cfg.retrieve_args:
+            _check_variant(path, "retrieve_args", cfg.retrieve_args, None)
+        bad = sorted(set(cfg.removed_methods) - set(cfg.method_variants))
+        if bad:
+            raise SystemExit(f"{path}: removed_methods {bad} are not in method_variants (their record).")
         known_methods = (*SOURCE_METHODS, *RETRIEVAL_METHODS)
         bad = [m for m in cfg.methods + cfg.sweep_methods if m not in known_methods]
         if bad:
@@ -265,6 +282,61 @@ class BenchConfig:
         if bad:
             raise SystemExit(f"method_seeds: unknown methods {bad}; choose from {list(known_methods)}.")
         return cfg
+
+    def _take_data_settings(self, path: str) -> None:
+        """Checks ``data`` against the make-dataset tree and moves mix, image_size and cameras from it
+        into those keys (so the data folder and the env follow them as before)."""
+        where = f"{path}: 'data'"
+        try:
+            self.data = data_settings(self.data, "metaworld", DATA_SET_HERE, where)
+        except SBRError as e:
+            raise SystemExit(str(e)) from None
+        generator = self.data.get("generator", {})
+        for key in ("mix", "image_size", "cameras"):
+            if key not in generator:
+                continue
+            if getattr(self, key) != BenchConfig.__dataclass_fields__[key].default:
+                raise SystemExit(f"{where}: generator.{key} and {key!r} are both given; keep one.")
+            setattr(self, key, generator.pop(key))
+
+
+# The make-dataset keys the benchmark sets itself (not in a config's "data"), with the config key that does.
+DATA_SET_HERE = {
+    "generator.task": "tasks",
+    "generator.n_expert": "n_expert",
+    "generator.n_imperfect": "n_imperfect",
+    "seed": "data_seed",
+    "output": "work_dir",
+}
+
+
+def _check_variant(path: str, name: str, flags: list[str], removed: str | None) -> None:
+    """A method variant's retrieve flags parse (or, for a method in ``removed_methods``, no longer do)."""
+    from lerobot_sbr.retrieve.command import parse_config
+
+    try:
+        parse_config([str(f) for f in flags])
+    except SBRError as e:
+        if removed is None:
+            raise SystemExit(
+                f"{path}: method_variants {name!r}: {e} Mark it in removed_methods (name -> why) to keep its "
+                "committed runs."
+            ) from None
+        return
+    if removed is not None:
+        raise SystemExit(f"{path}: removed_methods {name!r}: its flags {flags} still work; unmark it.")
+
+
+def drop_removed(cfg: BenchConfig, jobs: list[tuple[str, tuple]], work: Path) -> list[tuple[str, tuple]]:
+    """``jobs`` without the runs of removed methods that have no result (they cannot run any more)."""
+    kept = []
+    for kind, job in jobs:
+        method = job[2]
+        if method in cfg.removed_methods and not (run_dir_of(work, *run_key(job)) / "result.json").exists():
+            print(f"skipped {run_key(job)}: {method} was removed ({cfg.removed_methods[method]})", flush=True)
+            continue
+        kept.append((kind, job))
+    return kept
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -309,6 +381,7 @@ def make_data(cfg: BenchConfig, task: str, work: Path, generate: bool = True) ->
     cmd += ["--repo-id", repo_id(task, cfg.n_expert)]
     if cfg.cameras:
         cmd += ["--cameras", *cfg.cameras]
+    cmd += dotted_args(cfg.data)
     return root, run_cmd(cmd, work / "logs" / f"make_{task}.log")
 
 
@@ -992,6 +1065,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"--restore-from {path}: {restore_runs(cfg, jobs, work, Path(path))} run(s) restored", flush=True
         )
+    jobs = drop_removed(cfg, jobs, work)
     if args.report_only:
         jobs = [(k, a) for k, a in jobs if (run_dir_of(work, *run_key(a)) / "result.json").exists()]
         print(f"--report-only: {len(jobs)} finished runs in {work}", flush=True)

@@ -204,3 +204,37 @@ def dotted_args(values: dict[str, Any], prefix: str = "") -> list[str]:
         elif value is not None:
             args.append(f"--{key}={value if isinstance(value, str) else json.dumps(value)}")
     return args
+
+
+def data_settings(values: Any, kind: str, set_elsewhere: dict[str, str], where: str) -> dict[str, Any]:
+    """``values``, a part of the make-dataset tree (a benchmark config's ``data``, e.g. ``{"generator":
+    {"mix": ["cloned"], "image_size": 0}}``), type-checked for the generator ``kind``.
+
+    Args:
+        values: The nested mapping; ``generator.type`` may be left out (it is ``kind``).
+        kind: The generator kind the caller runs.
+        set_elsewhere: Dotted keys the caller sets itself (``generator.task``, ``seed``, ...) -> the
+            caller's own key that sets it, refused here.
+        where: What the message starts with (the caller's file and key).
+
+    Raises:
+        SBRError: Not a mapping, an unknown key, another kind's field, a wrong type or a key the caller sets.
+    """
+    from lerobot_sbr.retrieve.config_file import check_mapping
+
+    if not isinstance(values, dict) or not isinstance(values.get("generator", {}), dict):
+        raise SBRError(
+            f"{where} must be a mapping like {{'generator': {{'image_size': 0}}}}, got {values!r}."
+        )
+    tree = {**values, "generator": {"type": kind, **values.get("generator", {})}}
+    if tree["generator"]["type"] != kind:
+        raise SBRError(f"{where}: generator.type is {kind} here, got {tree['generator']['type']!r}.")
+    checked = check_mapping(MakeDatasetConfig, tree, where, PROG)
+    for key, own in set_elsewhere.items():
+        node: Any = checked
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        if node is not None:
+            raise SBRError(f"{where}: {key} is set by {own!r}; give it there.")
+    checked["generator"].pop("type")
+    return checked

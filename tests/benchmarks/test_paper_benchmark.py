@@ -148,3 +148,49 @@ def test_metaworld_mlp_evaluation_counts_successes():
         torch.nn.init.zeros_(p)
     assert evaluate_mlp("reach-v3", Scripted(), 3, seed=0, episode_length=150) == pytest.approx(100.0)
     assert evaluate_mlp("reach-v3", idle, 3, seed=0, episode_length=150) < 100.0
+
+
+def _make_dataset_command(cfg: PaperConfig, monkeypatch, tmp_path) -> list[str]:
+    """The make-dataset arguments ``data_root`` runs for the config's first task."""
+    import benchmarks.paper_benchmark as pb
+
+    calls = []
+    monkeypatch.setattr(pb, "run_cmd", lambda cmd, log: calls.append(cmd))
+    monkeypatch.setattr(pb, "REPO", tmp_path)
+    pb.data_root(cfg, cfg.tasks[0])
+    assert len(calls) == 1 and calls[0][1] == "make-dataset"
+    return [str(a) for a in calls[0][2:]]
+
+
+def test_data_in_the_tree_makes_the_data_the_old_data_args_made(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from lerobot_sbr.sim.command import config_from_args
+
+    new = PaperConfig.load(CONFIG_DIR / "paper_cloned.json")
+    assert new.data == {"generator": {"mix": ["cloned"], "image_size": 0}} and not new.data_args
+    old = replace(new, data={}, data_args=["--mix", "cloned", "--image-size", "0"])
+    parsed = [config_from_args(_make_dataset_command(c, monkeypatch, tmp_path)) for c in (new, old)]
+    a, b = (p.generator.generator_config(p.seed) for p in parsed)
+    assert a == b and a.mix == ("bc_rollout", "demo") and a.image_size == 0 and a.n_expert == new.n_expert
+    assert parsed[0].output == parsed[1].output
+
+
+@pytest.mark.parametrize(
+    "regime, data, words",
+    [
+        ("cloned", {"generator": {"n_expert": 3}}, ["generator.n_expert", "'n_expert'"]),
+        ("cloned", {"generator": {"maze": "umaze"}}, ["unknown key 'generator.maze'"]),
+        ("maze", {"generator": {"image_size": 0}}, ["unknown key 'generator.image_size'"]),
+        ("maze", {"seed": 4}, ["'data_seed'"]),
+        ("cloned", {"generator": {"image_size": "0"}}, ["must be an integer"]),
+        ("cloned", ["--mix", "cloned"], ["must be a mapping"]),
+    ],
+)
+def test_bad_data_settings_are_refused_on_load(tmp_path, regime, data, words):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"name": "x", "regime": regime, "tasks": ["umaze"], "data": data}))
+    with pytest.raises(SystemExit) as exc:
+        PaperConfig.load(path)
+    for word in words:
+        assert word in str(exc.value)

@@ -322,3 +322,79 @@ def test_plot_gives_every_method_its_own_colour(tmp_path):
     ]
     assert pb.plot(results, ["t"], ["bc_exp", "bc_all", "ilid"], tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+REMOVED = {
+    "v2": {"sbr_auto_spread"},
+    "v2_share_tune": {"sbr_share0.5", "sbr_share0.3"},
+    "v2_copies_tune": {"sbr_copies0.3", "sbr_copies0.5"},
+    "v2_diag": {"sbr_zero_share"},
+}
+
+
+@pytest.mark.parametrize("name", sorted(REMOVED))
+def test_configs_of_removed_flags_load_with_those_methods_marked(name):
+    cfg = pb.BenchConfig.load(str(_CONFIG_DIR / f"{name}.json"))
+    assert set(cfg.removed_methods) == REMOVED[name]
+    for method in REMOVED[name]:
+        assert method in cfg.methods and cfg.method_variants[method]  # the record stays
+        assert pb.LABELS[method].endswith("[removed]") and "issue 27" in cfg.removed_methods[method]
+
+
+def _write(tmp_path, **values) -> str:
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"name": "c", "tasks": ["push-v3"], **values}))
+    return str(path)
+
+
+def test_a_removed_flag_needs_the_mark_and_a_working_one_refuses_it(tmp_path):
+    share = {"sbr_share": ["--encoder", "world_model", "--max-retrieved-share", "0.5"]}
+    with pytest.raises(SystemExit, match="removed_methods"):
+        pb.BenchConfig.load(_write(tmp_path, methods=["sbr_share"], method_variants=share))
+    fine = {"sbr_d9": ["--delta", "0.9"]}
+    with pytest.raises(SystemExit, match="still work"):
+        pb.BenchConfig.load(_write(tmp_path, method_variants=fine, removed_methods={"sbr_d9": "x"}))
+    with pytest.raises(SystemExit, match="not in method_variants"):
+        pb.BenchConfig.load(_write(tmp_path, removed_methods={"ghost": "x"}))
+    with pytest.raises(SystemExit, match="no-such-flag"):
+        pb.BenchConfig.load(_write(tmp_path, method_variants={"typo": ["--no-such-flag", "1"]}))
+    with pytest.raises(SystemExit, match="min-expert-frame-share"):
+        pb.BenchConfig.load(_write(tmp_path, retrieve_args=["--min-expert-frame-share", "0.3"]))
+
+
+def test_runs_of_removed_methods_are_kept_when_finished_and_never_started(tmp_path):
+    share = {"sbr_share": ["--encoder", "world_model", "--max-retrieved-share", "0.5"]}
+    cfg = pb.BenchConfig.load(
+        _write(
+            tmp_path,
+            seeds=[0, 1],
+            methods=["bc_exp", "sbr_share"],
+            method_variants=share,
+            removed_methods={"sbr_share": "gone"},
+        )
+    )
+    jobs = pb.job_list(cfg, {"push-v3": tmp_path}, [], tmp_path, False)
+    done = pb.run_dir_of(tmp_path, "push-v3", "sbr_share", 1, cfg.n_expert) / "result.json"
+    done.parent.mkdir(parents=True)
+    done.write_text("{}")
+    kept = [pb.run_key(a)[1:3] for _, a in pb.drop_removed(cfg, jobs, tmp_path)]
+    assert kept == [("bc_exp", 0), ("bc_exp", 1), ("sbr_share", 1)]
+
+
+def test_data_settings_in_the_tree_fill_the_data_keys(tmp_path):
+    mix = ["noisy_0.3", "detour"]
+    new = pb.BenchConfig.load(_write(tmp_path, data={"generator": {"mix": mix, "image_size": 64}}))
+    old = pb.BenchConfig.load(_write(tmp_path, mix=mix, image_size=64))
+    assert (new.mix, new.image_size, new.cameras) == (old.mix, old.image_size, old.cameras)
+    assert pb.make_data(new, "push-v3", tmp_path, generate=False) == pb.make_data(
+        old, "push-v3", tmp_path, generate=False
+    )
+    longer = pb.BenchConfig.load(_write(tmp_path, data={"generator": {"episode_length": 150}}))
+    assert pb.dotted_args(longer.data) == ["--generator.episode_length=150"]
+    for data, words in (
+        ({"generator": {"mix": mix}}, "both given"),
+        ({"generator": {"task": "push-v3"}}, "'tasks'"),
+        ({"generator": {"maze": "umaze"}}, "unknown key 'generator.maze'"),
+    ):
+        with pytest.raises(SystemExit, match=words):
+            pb.BenchConfig.load(_write(tmp_path, mix=mix, data=data))
