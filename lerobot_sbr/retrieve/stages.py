@@ -17,7 +17,7 @@ from lerobot_sbr.engine.world_model_training import TrainingLog
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.retrieve.config import EncoderConfig, IlidMethod, MethodConfig, NoEncoder
 from lerobot_sbr.retrieve.pool import Pool
-from lerobot_sbr.retrieve.world_model_cache import cached_embed
+from lerobot_sbr.retrieve.world_model_cache import EmbeddingRequest, cached_embed
 
 logger = logging.getLogger(__name__)
 
@@ -60,17 +60,10 @@ def handle_embed(
             "--encoder.type=none searches on the raw states, which cannot hold scratch image features; use "
             "--encoder.type=world_model or autoencoder, or --camera_features.type=r3m18, resnet18 or none."
         )
-    latents, training, _ = cached_embed(
-        states,
-        actions,
-        pool.training_episodes,
-        encoder.type,
-        encoder.world_model(seed),
-        device,
-        progress,
-        pool.images,
-        cache_dir,
+    request = EmbeddingRequest(
+        states, actions, pool.training_episodes, encoder.type, encoder.world_model(seed), device, pool.images
     )
+    latents, training, _ = cached_embed(request, cache_dir, progress)
     return latents, training
 
 

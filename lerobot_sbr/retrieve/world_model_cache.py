@@ -14,7 +14,7 @@ import hashlib
 import json
 import logging
 import os
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,62 +51,83 @@ def arrays_digest(*arrays: np.ndarray | None) -> str:
     return h.hexdigest()
 
 
-def entry_fields(
-    states: np.ndarray,
-    actions: np.ndarray,
-    episode_index: np.ndarray,
-    mode: EncoderMode,
-    config: WorldModelConfig,
-    device: str,
-    images: np.ndarray | None,
-) -> dict:
+@dataclass(frozen=True)
+class EmbeddingRequest:
+    """One embedding of rows by a trained (or no) encoder: what a cache entry is keyed by.
+
+    Attributes:
+        states: Standardised states, (N, S).
+        actions: Standardised actions, (N, A).
+        episode_index: Episode id of every row, (N,).
+        mode: The encoder mode (``world_model``, ``autoencoder`` or ``none``).
+        config: The world-model config, its seed included.
+        device: The torch device training runs on (its type is part of the key).
+        images: uint8 scratch camera frames of every row, or None.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    episode_index: np.ndarray
+    mode: EncoderMode
+    config: WorldModelConfig
+    device: str = "cpu"
+    images: np.ndarray | None = None
+
+    def embed(self, progress: bool) -> tuple[np.ndarray, TrainingLog | None]:
+        """:func:`~lerobot_sbr.engine.world_model_training.embed` of the request (no cache)."""
+        latents, _, log = embed(
+            self.states,
+            self.actions,
+            self.episode_index,
+            self.mode,
+            self.config,
+            self.device,
+            progress,
+            self.images,
+        )
+        return latents, log
+
+
+def entry_fields(request: EmbeddingRequest) -> dict:
     """The identity of one cached world model: its inputs (hashed), mode, config, device type, versions."""
     return {
         "kind": "world_model_embedding",
         "version": WORLD_MODEL_CACHE_VERSION,
         "inputs": arrays_digest(
-            np.asarray(states, dtype=np.float32),
-            np.asarray(actions, dtype=np.float32),
-            np.asarray(episode_index, dtype=np.int64),
-            None if images is None else np.asarray(images),
+            np.asarray(request.states, dtype=np.float32),
+            np.asarray(request.actions, dtype=np.float32),
+            np.asarray(request.episode_index, dtype=np.int64),
+            None if request.images is None else np.asarray(request.images),
         ),
-        "mode": mode,
-        "config": asdict(config),
-        "device": torch.device(device).type,
+        "mode": request.mode,
+        "config": asdict(request.config),
+        "device": torch.device(request.device).type,
         "lerobot_sbr": __version__,
         "torch": torch.__version__,
     }
 
 
 def cached_embed(
-    states: np.ndarray,
-    actions: np.ndarray,
-    episode_index: np.ndarray,
-    mode: EncoderMode,
-    config: WorldModelConfig,
-    device: str,
-    progress: bool,
-    images: np.ndarray | None,
-    cache_dir: str | Path | None,
+    request: EmbeddingRequest, cache_dir: str | Path | None, progress: bool = False
 ) -> tuple[np.ndarray, TrainingLog | None, bool]:
-    """:func:`~lerobot_sbr.engine.world_model_training.embed` through the cache (mode ``none`` trains
-    nothing and is not cached).
+    """:meth:`EmbeddingRequest.embed` through the cache in ``cache_dir`` (:func:`world_model_cache_dir`;
+    mode ``none`` trains nothing and is not cached).
 
     Returns:
         The embedding of every row, the training log (None for mode ``none``) and whether it came from the
         cache.
     """
-    if mode == "none":
-        latents, _, log = embed(states, actions, episode_index, mode, config, device, progress, images)
+    if request.mode == "none":
+        latents, log = request.embed(progress)
         return latents, log, False
     cache = FeatureCache(world_model_cache_dir(cache_dir))
-    fields = entry_fields(states, actions, episode_index, mode, config, device, images)
-    hit = _load(cache, fields, len(states))
+    fields = entry_fields(request)
+    hit = _load(cache, fields, len(request.states))
     if hit is not None:
         logger.info("World model found in the cache %s: not trained again.", cache.root)
         hit[1].cached = True
         return hit[0], hit[1], True
-    latents, _, log = embed(states, actions, episode_index, mode, config, device, progress, images)
+    latents, log = request.embed(progress)
     _save(cache, fields, latents, log)
     return latents, log, False
 

@@ -10,7 +10,7 @@ from conftest import FAST_ARGS, MAIN_DELTA, run_cli
 
 from lerobot_sbr.engine.world_model_training import WorldModelConfig
 from lerobot_sbr.retrieve import world_model_cache
-from lerobot_sbr.retrieve.world_model_cache import cached_embed, world_model_cache_dir
+from lerobot_sbr.retrieve.world_model_cache import EmbeddingRequest, cached_embed, world_model_cache_dir
 
 
 def _inputs(seed: int = 0):
@@ -25,7 +25,8 @@ def _config(**overrides) -> WorldModelConfig:
 
 
 def _embed(cache_dir, states, actions, episodes, config=None, mode="world_model", images=None):
-    return cached_embed(states, actions, episodes, mode, config or _config(), "cpu", False, images, cache_dir)
+    request = EmbeddingRequest(states, actions, episodes, mode, config or _config(), "cpu", images)
+    return cached_embed(request, cache_dir)
 
 
 @pytest.fixture
