@@ -10,6 +10,7 @@ use it. Staging and replacing a folder is :func:`lerobot_sbr.datasets.staging.st
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -108,4 +109,15 @@ def write_episodes(
             logger.debug("Saved episode %d of %s (%d frames)", index, repo_id, length)
     finally:
         dataset.finalize()
+    _sort_stats_keys(Path(root))
     return Path(root)
+
+
+def _sort_stats_keys(root: Path) -> None:
+    """Rewrites ``meta/stats.json`` with sorted keys: LeRobot's key order follows ``PYTHONHASHSEED``, so two
+    runs of the same generator would otherwise write the same values in different bytes."""
+    from lerobot.datasets.utils import STATS_PATH
+
+    path = root / STATS_PATH
+    if path.exists():
+        path.write_text(json.dumps(json.loads(path.read_text()), indent=4, sort_keys=True) + "\n")

@@ -7,10 +7,13 @@ two experts and two short random-goal episodes.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import VENV_BIN, tree_hashes
 
 from lerobot_sbr.sim.pointmaze_data import LABELS_FILE
 from lerobot_sbr.sim.pointmaze_eval import evaluate_policy, reference_returns, run_episodes
@@ -101,6 +104,18 @@ def test_make_dataset_is_a_function_of_its_seed(cli, tmp_path):
     assert a["observation.state"].shape != c["observation.state"].shape or not np.allclose(
         a["observation.state"], c["observation.state"]
     )
+
+
+def test_make_dataset_writes_the_same_bytes_under_any_hash_seed(tmp_path):
+    """Two processes with other ``PYTHONHASHSEED``s (LeRobot's stats key order follows it) write the same
+    files: a re-run reproduces a benchmark's data byte for byte."""
+    args = ["make-dataset", "pointmaze", "--maze", "umaze", "--n-expert", "1", "--n-imperfect", "1"]
+    args += ["--episode-length", "100", "--repo-id", REPO_ID]
+    for hash_seed in ("1", "2"):
+        env = os.environ | {"PYTHONHASHSEED": hash_seed}
+        cmd = [str(VENV_BIN / "lerobot-sbr"), *args, "--out", str(tmp_path / hash_seed)]
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+    assert tree_hashes(tmp_path / "1") == tree_hashes(tmp_path / "2")
 
 
 @pytest.mark.parametrize(
