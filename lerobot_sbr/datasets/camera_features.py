@@ -312,8 +312,10 @@ def _frame_encoder(
     use_half = torch.device(device).type == "cuda"
 
     def encode(batch: torch.Tensor) -> np.ndarray:
+        # Contiguous NCHW, whatever the decoder's layout: the convolutions' results depend on it in the last
+        # bits, and the copy costs little beside the network.
         with torch.autocast("cuda", dtype=torch.float16, enabled=use_half):
-            return model(batch.float()).float().cpu().numpy()
+            return model(batch.contiguous().float()).float().cpu().numpy()
 
     return encode
 

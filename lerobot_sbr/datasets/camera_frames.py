@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
@@ -73,8 +74,8 @@ def source_chunks(source: SourceData, episodes: list[int] | None = None) -> list
 def decode_chunk(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
     """The frames of ``chunk`` of camera ``key`` as uint8 ``(T, 3, H, W)``.
 
-    Video cameras are decoded with LeRobot's ``decode_video_frames`` (one call); image cameras (stored in
-    the parquet files) are read column-wise.
+    Video cameras are decoded in one call (:func:`decode_video`: LeRobot's decoder, the frames in
+    channels-last memory); image cameras (stored in the parquet files) are read column-wise.
 
     Raises:
         SBRError: The video file does not decode.
@@ -93,8 +94,6 @@ def decode_chunk(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
 
 
 def _decode_video_rows(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
-    from lerobot.datasets.video_utils import decode_video_frames
-
     from_ts = float(dataset.meta.episodes[chunk.episode][f"videos/{key}/from_timestamp"])
     timestamps = np.asarray(
         dataset.hf_dataset.with_format("numpy", columns=["timestamp"])[chunk.rows]["timestamp"]
@@ -102,12 +101,55 @@ def _decode_video_rows(dataset, key: str, chunk: FrameChunk) -> torch.Tensor:
     timestamps = from_ts + timestamps.reshape(-1).astype(np.float64)
     path = Path(dataset.root) / dataset.meta.get_video_file_path(chunk.episode, key)
     try:
-        return decode_video_frames(path, timestamps.tolist(), dataset.tolerance_s, return_uint8=True)
+        return decode_video(path, timestamps.tolist(), dataset.tolerance_s)
     except Exception as e:
         raise SBRError(
             f"Could not decode {path} (camera {key}, episode {chunk.episode}): {type(e).__name__}: "
             f"{e}. The video file may be corrupt; re-download the dataset."
         ) from e
+
+
+@functools.cache
+def _decoder_cache():
+    """LeRobot's ``VideoDecoderCache`` of this process (each decode worker process gets its own)."""
+    from lerobot.datasets.video_utils import VideoDecoderCache
+
+    return VideoDecoderCache()
+
+
+def decode_video(path: Path, timestamps: list[float], tolerance_s: float) -> torch.Tensor:
+    """The frames of ``path`` at ``timestamps`` (seconds) as uint8 ``(T, 3, H, W)``.
+
+    With torchcodec (LeRobot's default backend) this is LeRobot's ``decode_video_frames_torchcodec`` (the
+    same decoder cache, frame indices and timestamp tolerance check) without its last step, which stacks the
+    frames one by one into a new NCHW tensor: the frames are returned as torchcodec decodes them, in
+    channels-last memory (``(T, 3, H, W)`` strides of an ``(T, H, W, 3)`` array). That copy cost a third of
+    the decoding time on 480x640 frames, and the uint8 resize of the scratch features is several times faster
+    in channels-last memory (:func:`~lerobot_sbr.frozen_encoders.resize_uint8_frames`). Other backends go
+    through ``decode_video_frames``.
+
+    Raises:
+        FrameTimestampError: A timestamp has no frame within ``tolerance_s``.
+    """
+    from lerobot.datasets.video_utils import FrameTimestampError, decode_video_frames
+    from lerobot.utils.import_utils import get_safe_default_video_backend
+
+    if get_safe_default_video_backend() != "torchcodec":
+        return decode_video_frames(path, timestamps, tolerance_s, return_uint8=True)
+    decoder = _decoder_cache().get_decoder(str(path))
+    fps = decoder.metadata.average_fps
+    batch = decoder.get_frames_at(indices=[round(ts * fps) for ts in timestamps])
+    query = torch.tensor(timestamps)  # float32, as LeRobot compares them
+    loaded = torch.tensor(batch.pts_seconds.tolist())
+    distance, closest = (query[:, None] - loaded[None, :]).abs().min(1)
+    if not (distance < tolerance_s).all():
+        raise FrameTimestampError(
+            f"Timestamps {query[distance >= tolerance_s].tolist()} of {path} have no frame within "
+            f"{tolerance_s} s (closest: {loaded[closest[distance >= tolerance_s]].tolist()})."
+        )
+    if torch.equal(closest, torch.arange(len(timestamps))):
+        return batch.data
+    return batch.data[closest]
 
 
 def iter_episode_frames(
