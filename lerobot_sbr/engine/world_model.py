@@ -8,6 +8,35 @@ from torch import nn
 from lerobot_sbr.engine.layers import mlp
 
 
+class _SquaredError(torch.autograd.Function):
+    """``((prediction - target) ** 2).sum(-1)`` with the gradient for ``prediction`` only, in three passes
+    over the data instead of autograd's seven (sub, pow, sum; pow's backward recomputes the power): the
+    frame reconstruction is the largest tensor of a training step, and on a CPU each pass over it costs as
+    much as a third of the image decoder's matrix product."""
+
+    @staticmethod
+    def forward(ctx, prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        diff = prediction - target
+        ctx.save_for_backward(diff)
+        return torch.linalg.vecdot(diff, diff)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        (diff,) = ctx.saved_tensors
+        return diff * (2.0 * grad).unsqueeze(-1), None
+
+
+def squared_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared error summed over the last dimension, ``((prediction - target) ** 2).sum(-1)``, with a
+    gradient for ``prediction`` (``target`` is data: it gets none).
+
+    Args:
+        prediction: Shape (..., D).
+        target: Shape (..., D), no gradient needed.
+    """
+    return _SquaredError.apply(prediction, target.detach())
+
+
 class ConvImageEncoder(nn.Module):
     """A small conv net from a low-resolution RGB frame to a feature vector (the ``scratch`` image encoder).
 
@@ -26,14 +55,16 @@ class ConvImageEncoder(nn.Module):
         while side > 4:
             layers += [nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.ReLU()]
             side = (side + 1) // 2
-        self.conv = nn.Sequential(*layers)
+        # Channels-last memory (weights here, frames in forward): oneDNN's convolutions on the CPU are
+        # 10-20 % faster on it, and the results equal NCHW's up to float rounding.
+        self.conv = nn.Sequential(*layers).to(memory_format=torch.channels_last)
         self.head = nn.Sequential(
             nn.Flatten(), nn.Linear(channels * side * side, out_dim), nn.LayerNorm(out_dim)
         )
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Features of normalised frames ``(B, 3, size, size)``."""
-        return self.head(self.conv(images))
+        return self.head(self.conv(images.contiguous(memory_format=torch.channels_last)))
 
 
 class WorldModel(nn.Module):
@@ -93,9 +124,19 @@ class WorldModel(nn.Module):
         self.image_mean.copy_(mean)
         self.image_scale.copy_(std * pixels**0.5)
 
-    def normalize_images(self, images: torch.Tensor) -> torch.Tensor:
-        """uint8 frames ``(..., cameras, 3, size, size)`` to normalised floats."""
-        return (images.float() / 255.0 - self.image_mean) / self.image_scale
+    def normalize_images(self, images: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+        """uint8 frames ``(..., cameras, 3, size, size)`` to normalised floats, ``(x / 255 - mean) / scale``.
+
+        Computed as one float conversion and two in-place passes (``x * a - b``), which equals the formula
+        up to float rounding: on the CPU each pass over a batch of frames costs as much as the image MLP.
+
+        Args:
+            images: uint8 frames.
+            out: A float32 tensor of the same shape to write into (its memory is reused; None allocates one).
+        """
+        out = images.to(torch.float32) if out is None else out.copy_(images)
+        scale = 1.0 / (255.0 * self.image_scale)
+        return out.mul_(scale).sub_(self.image_mean * 255.0 * scale)
 
     def encode(self, states: torch.Tensor, images: torch.Tensor | None = None) -> torch.Tensor:
         """Returns ``q(s)`` for states of shape (..., state_dim) and, with cameras, normalised frames of
@@ -149,7 +190,7 @@ class WorldModel(nn.Module):
         recon = ((self.decode(latents) - states) ** 2).sum(-1)
         if self.image_shape is not None:
             target = images.reshape(*images.shape[:2], -1)
-            recon = recon + ((self.image_decoder(latents) - target) ** 2).sum(-1)
+            recon = recon + squared_error(self.image_decoder(latents), target)
         recon_loss = (decay * recon.mean(0)).sum()
         latent_loss = torch.zeros((), device=states.device, dtype=states.dtype)
         if use_dynamics and horizon > 0:

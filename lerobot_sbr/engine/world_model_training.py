@@ -300,9 +300,13 @@ def _fit(
     t0 = time.perf_counter()
     bar = tqdm(range(config.steps), desc=f"Training {mode.replace('_', ' ')}", disable=not progress)
     model.train()
+    image_buffer = None  # the normalised frames of a step, written into the same memory every step
     for step in bar:
         idx = windows.sample(config.batch_size, generator)
-        window_images = None if windows.images is None else model.normalize_images(windows.images[idx])
+        window_images = None
+        if windows.images is not None:
+            window_images = model.normalize_images(windows.images[idx], out=image_buffer)
+            image_buffer = window_images
         loss, parts = model.loss(
             windows.states[idx],
             windows.actions[idx],

@@ -28,7 +28,7 @@ from lerobot_sbr.errors import SBRError
 logger = logging.getLogger(__name__)
 
 # Bump when training changes in a way the config does not show, so older entries are not served.
-WORLD_MODEL_CACHE_VERSION = 1
+WORLD_MODEL_CACHE_VERSION = 2  # 2: the fused image loss and channels-last convolutions (float-level changes)
 SUBFOLDER = "world_models"
 
 
