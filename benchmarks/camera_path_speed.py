@@ -60,14 +60,18 @@ def write_dataset(work: Path, args: argparse.Namespace) -> Path:
 
 
 def retrieve(flags: list[str]) -> tuple[dict, float]:
-    """One ``lerobot-sbr retrieve`` in this process: its per-phase timings and its wall time."""
+    """One ``lerobot-sbr retrieve`` in this process: its per-phase timings (and ``cpu``, the process's CPU
+    seconds) and its wall time."""
     from lerobot_sbr.retrieve.command import config_from_args
     from lerobot_sbr.retrieve.pipeline import run_retrieve
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), os.times()
     outcome = run_retrieve(config_from_args([str(flag) for flag in flags]))
-    wall = time.perf_counter() - start
+    wall, cpu_end = time.perf_counter() - start, os.times()
     timings = dict(outcome.report["timings_s"])
+    # This process's CPU time (user + system, every thread): on a shared machine the wall times also hold
+    # the time other jobs had the cores.
+    timings["cpu"] = cpu_end.user - cpu.user + cpu_end.system - cpu.system
     timings["downsize"] = timings.pop("features", 0.0)  # scratch features are the downsized frames
     training = outcome.report["world_model_training"] or {}
     timings["world_model_cached"] = training.get("cached")
@@ -75,14 +79,16 @@ def retrieve(flags: list[str]) -> tuple[dict, float]:
 
 
 def table(cold: dict, cold_wall: float, dry: dict, dry_wall: float) -> list[str]:
-    """The markdown table: one row per run, seconds per phase, total wall time."""
+    """The markdown table: one row per run, wall seconds per phase, total wall time, the process's CPU
+    time."""
     rows = [
-        markdown_row(["run", *[f"{p} s" for p in PHASES], "total s", "world model cached"]),
-        markdown_rule(len(PHASES) + 3),
+        markdown_row(["run", *[f"{p} s" for p in PHASES], "total s", "CPU s", "world model cached"]),
+        markdown_rule(len(PHASES) + 4),
     ]
     for name, timings, wall in (("cold scratch run", cold, cold_wall), ("4-δ dry run", dry, dry_wall)):
         cells = [f"{timings.get(p, 0.0):.2f}" for p in PHASES]
-        rows.append(markdown_row([name, *cells, f"{wall:.2f}", str(timings["world_model_cached"])]))
+        cpu = f"{timings['cpu']:.2f}"
+        rows.append(markdown_row([name, *cells, f"{wall:.2f}", cpu, str(timings["world_model_cached"])]))
     return rows
 
 
@@ -114,6 +120,7 @@ def main(argv: list[str] | None = None) -> None:
         base = ["--repo-id", args.repo_id, "--root", str(root), "--expert-episodes", args.expert_episodes]
         base += ["--image-features", "scratch", "--cache-dir", str(work / "cache"), "--no-progress"]
         base += args.extra
+        load = os.getloadavg()
         cold, cold_wall = retrieve([*base, "--output-root", str(work / "out"), "--delta", "0.95"])
         dry, dry_wall = retrieve([*base, "--dry-run", "--delta", *DELTAS])
         frames = _frames(root)
@@ -121,8 +128,9 @@ def main(argv: list[str] | None = None) -> None:
             "# Camera path speed (issue 29, item 6)",
             "",
             f"Dataset: {'toy-reach, ' + str(args.image_size) + ' px' if not args.root else root}, "
-            f"{frames} frames; CPU {cpu_name()}, {args.threads} torch thread(s), "
-            f"OMP_NUM_THREADS={args.threads}.",
+            f"{frames} frames; CPU {cpu_name()}, {os.cpu_count()} cores shared with other jobs (load average "
+            f"{load[0]:.1f} before the cold run, {os.getloadavg()[0]:.1f} after the dry run), {args.threads} "
+            f"torch thread(s), OMP_NUM_THREADS={args.threads}.",
             "",
             "Command: `python benchmarks/camera_path_speed.py "
             + " ".join(argv if argv is not None else sys.argv[1:])

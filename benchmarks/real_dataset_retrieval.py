@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +39,7 @@ if __package__ in (None, ""):  # run as a script: the repository root holds the 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import cpu_name, markdown_row, markdown_rule, set_env_defaults  # noqa: E402
+from benchmarks.real_dataset import write_snapshot  # noqa: E402
 
 set_env_defaults()
 
@@ -75,8 +75,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--mirror",
         type=Path,
         default=None,
-        help="A git directory of the dataset repository (e.g. a bare mirror): its data/ and meta/ files at "
-        "HEAD are written to --source first when --source does not exist (no videos: they are not used).",
+        help="A git directory of the dataset repository (e.g. a bare mirror): its files at HEAD are written "
+        "to --source first when --source does not exist (benchmarks/real_dataset.py's write_snapshot; the "
+        "videos the repository lacks are left out).",
     )
     parser.add_argument(
         "--camera",
@@ -92,26 +93,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def expand(spec: str) -> list[int]:
     """``"1-3,7"`` -> ``[1, 2, 3, 7]``."""
     return expand_ranges(parse_ranges(spec, "--experts/--exclude")) if spec else []
-
-
-def prepare_from_git(git_dir: Path, source: Path) -> None:
-    """Writes the ``data/`` and ``meta/`` files of ``git_dir`` at HEAD into the new folder ``source``."""
-    listing = subprocess.run(
-        ["git", f"--git-dir={git_dir}", "ls-tree", "-r", "HEAD"], capture_output=True, text=True, check=True
-    ).stdout.splitlines()
-    for line in listing:
-        meta, path = line.split("\t", 1)
-        if not path.startswith(("data/", "meta/")):
-            continue
-        target = source / path
-        target.parent.mkdir(parents=True, exist_ok=True)
-        blob = subprocess.run(
-            ["git", f"--git-dir={git_dir}", "cat-file", "blob", meta.split()[2]],
-            capture_output=True,
-            check=True,
-        ).stdout
-        target.write_bytes(blob)
-    logger.info("Wrote the data and meta files of %s to %s", git_dir, source)
 
 
 def load_frames(source: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -426,7 +407,7 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
     if args.mirror is not None and not args.source.exists():
-        prepare_from_git(args.mirror, args.source)
+        write_snapshot(args.mirror, args.source)
     states, actions, episode = load_frames(args.source)
     keep = ~np.isin(episode, expand(args.exclude))
     states, actions, episode = states[keep], actions[keep], episode[keep]
