@@ -21,3 +21,18 @@ class ParameterError(SBRError):
     def for_flag(self, flag: str) -> SBRError:
         """The same message, prefixed with the command-line flag that sets the parameter."""
         return SBRError(f"{flag}: {self}")
+
+
+class FeatureNotFoundError(SBRError):
+    """A dataset lacks a feature the run needs (``observation.state``, ``action``), raised by the I/O layer,
+    which knows no CLI; the command layer words how to map another feature to it.
+
+    Attributes:
+        feature: The feature's name in the output (LeRobot's, e.g. ``observation.state``).
+        candidates: The dataset's features that could be it, best first.
+    """
+
+    def __init__(self, feature: str, candidates: list[str], message: str):
+        super().__init__(message)
+        self.feature = feature
+        self.candidates = candidates

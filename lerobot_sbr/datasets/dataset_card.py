@@ -206,7 +206,25 @@ def _context_line(report: Mapping) -> str:
     count = f" ({frames} in all)" if frames is not None else ""
     return (
         f"- Context padding: {p['context_before']} frame(s) before, {p['context_after']} after each "
-        f"segment, weight 0{count}.\n"
+        f"segment, weight 0{count}{_fitted_to(p)}.\n"
+    )
+
+
+def _fitted_to(parameters: Mapping) -> str:
+    """What policy the context was sized for (``output.policy``), and whether it covers its defaults."""
+    policy, defaults = parameters.get("policy"), parameters.get("policy_defaults")
+    if not policy or not defaults:
+        return ""
+    text = f", sized for `{policy}` ({defaults['shape']}"
+    if (parameters["context_before"], parameters["context_after"]) == (
+        defaults["context_before"],
+        defaults["context_after"],
+    ):
+        return text + ": its chunks stay inside real frames)"
+    return (
+        text
+        + f" needs {defaults['context_before']} before and {defaults['context_after']} after; set by hand "
+        "here)"
     )
 
 
@@ -229,8 +247,9 @@ def _train_command(repo_id: str, root: str, policy: str) -> str:
 
 
 def training_section(report: Mapping) -> str:
-    """The card's "Training on it": one ``lerobot-train`` command per policy type that fits the output,
-    with ``--dataset.root``, the offline flag of ACT/Diffusion, and what plain policies would do."""
+    """The card's "Training on it": the ``lerobot-train`` command of the policy type the context frames were
+    sized for (``output.policy``; plain ``act`` and ``diffusion`` for an unweighted output), with
+    ``--dataset.root``, the offline flag of ACT/Diffusion, and what other policy types would do."""
     output = report.get("output") or {}
     repo_id, root = output.get("repo_id", "<repo_id>"), output.get("root") or "<local folder>"
     where = (
@@ -252,14 +271,18 @@ def training_section(report: Mapping) -> str:
             "would also scale each retrieved frame's loss by γ^k. Without context frames the last frames "
             "of a segment train on padded action chunks and have no observation history before them."
         )
-    commands = "\n".join(_train_command(repo_id, root, t) for t in WEIGHTED_POLICIES)
+    policy = report["parameters"].get("policy") or "baku_sbr"  # reports before output.policy: its 9 after
+    others = ", ".join(f"`{t}`" for t in WEIGHTED_POLICIES if t != policy)
     context = output.get("context_frames")
     frames = "its weight-0 context frames" if context is None else f"its {context} weight-0 context frames"
     return (
         "### Training on it\n\n"
-        "Train with a policy type that reads `sbr.weight`; installing lerobot-sbr (the "
-        "`lerobot_policy_sbr` package) registers them with `lerobot-train`:\n\n"
-        f"```bash\n{commands}\n```\n\n"
+        f"Train `{policy}`, the policy type this output's context frames were sized for (it reads "
+        "`sbr.weight`; installing lerobot-sbr, the `lerobot_policy_sbr` package, registers it with "
+        "`lerobot-train`):\n\n"
+        f"```bash\n{_train_command(repo_id, root, policy)}\n```\n\n"
+        f"The other weighted types ({others}) train on it too; for one of them retrieve again with "
+        "`--output.policy=TYPE`, so that its observation history and action chunk stay inside real frames. "
         "`act_sbr` and `diffusion_sbr` are LeRobot's ACT and Diffusion Policy with their loss weighted by "
         "`sbr.weight` (with all weights 1 they train exactly as the originals); `baku_sbr` is a BAKU-like "
         f"transformer. The weights are read from the local files: {where} {offline}\n\n"

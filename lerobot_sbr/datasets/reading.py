@@ -14,7 +14,7 @@ from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_ENV_STATE, OBS
 from lerobot_sbr.datasets.format_versions import hub_old_format_error, old_format_error
 from lerobot_sbr.engine.standardize import check_finite
 from lerobot_sbr.episode_ranges import expand_ranges, format_ranges, parse_ranges
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import FeatureNotFoundError, SBRError
 
 logger = logging.getLogger(__name__)
 
@@ -36,7 +36,9 @@ class SourceData:
         episode_lengths: Frames per episode.
         episode_tasks: Task strings of each episode.
         row_of_episode_start: Dataset row of the first frame of each episode.
-        key_map: The main dataset's key -> this dataset's, for cameras named differently (``--camera-map``).
+        key_map: The output's key -> this dataset's, for features named differently (a feature or camera
+            map).
+        features: This dataset's user features under the output's names (empty: its own).
     """
 
     dataset: object
@@ -49,10 +51,18 @@ class SourceData:
     episode_tasks: dict[int, list[str]]
     row_of_episode_start: dict[int, int] = field(default_factory=dict)
     key_map: dict[str, str] = field(default_factory=dict)
+    features: dict = field(default_factory=dict)
 
     def source_key(self, key: str) -> str:
-        """This dataset's name for the main dataset's feature ``key``."""
+        """This dataset's name for the output's feature ``key``."""
         return self.key_map.get(key, key)
+
+    @property
+    def output_features(self) -> dict:
+        """The user features (LeRobot's default columns left out) under the output's names."""
+        if self.features:
+            return self.features
+        return {k: v for k, v in self.dataset.meta.features.items() if k not in DEFAULT_KEYS}
 
     @property
     def states(self) -> np.ndarray:
@@ -520,19 +530,45 @@ def _column(hf_dataset, key: str, n: int) -> np.ndarray:
     return np.asarray(values).reshape(n, -1)
 
 
-def read_source(dataset) -> SourceData:
+def _candidates(features: dict, feature: str) -> list[str]:
+    """The numeric features that could be ``feature`` under another name, likeliest first."""
+    numeric = [
+        k
+        for k, ft in features.items()
+        if k not in DEFAULT_KEYS and ft.get("dtype") in _NUMERIC_DTYPES and int(np.prod(ft["shape"])) > 1
+    ]
+    if feature == ACTION:
+        return sorted((k for k in numeric if "action" in k), key=len)
+    words = ("state", "joint", "position", "qpos", "proprio")
+    observed = [k for k in numeric if k.startswith("observation.") and k != OBS_ENV_STATE]
+    return sorted(observed, key=lambda k: (not any(w in k for w in words), len(k)))
+
+
+def read_source(dataset, key_map: dict[str, str] | None = None, features: dict | None = None) -> SourceData:
     """Reads the state blocks, actions and episode layout of a loaded LeRobotDataset.
 
     State = ``observation.state`` plus ``observation.environment_state`` when present; camera blocks are
     added by the caller (:mod:`lerobot_sbr.datasets.camera_features`).
+
+    Args:
+        dataset: The loaded ``LeRobotDataset``.
+        key_map: The output's key -> the dataset's, for features stored under other names.
+        features: The dataset's user features under the output's names (None: its own).
+
+    Raises:
+        FeatureNotFoundError: The dataset has no state or action (under the name ``key_map`` gives).
     """
-    features = dataset.meta.features
-    for key, flag in ((OBS_STATE, "observation.state"), (ACTION, "action")):
-        if key not in features:
-            raise SBRError(
-                f"Dataset {dataset.repo_id} has no '{flag}' feature (it has {sorted(features)}); SBR needs "
-                "proprioceptive states and actions. Re-record with them, or rename the feature with "
-                "lerobot.datasets.modify_features."
+    key_map = key_map or {}
+    own = dataset.meta.features
+    for key in (OBS_STATE, ACTION):
+        name = key_map.get(key, key)
+        if name not in own:
+            raise FeatureNotFoundError(
+                key,
+                _candidates(own, key),
+                f"Dataset {dataset.repo_id} has no '{name}' feature (it has "
+                f"{sorted(k for k in own if k not in DEFAULT_KEYS)}); SBR needs proprioceptive states and "
+                f"actions. If they are stored under another name, map that name to {key}.",
             )
     hf = dataset.hf_dataset
     n = len(hf)
@@ -549,10 +585,12 @@ def read_source(dataset) -> SourceData:
             f"Dataset {dataset.repo_id}: frames are not stored episode by episode in time order; "
             "the data files look corrupt."
         )
-    blocks = [(OBS_STATE, _column(hf, OBS_STATE, n).astype(np.float64))]
-    if OBS_ENV_STATE in features:
-        blocks.append((OBS_ENV_STATE, _column(hf, OBS_ENV_STATE, n).astype(np.float64)))
-    actions = _column(hf, ACTION, n).astype(np.float64)
+    blocks = [(OBS_STATE, _column(hf, key_map.get(OBS_STATE, OBS_STATE), n).astype(np.float64))]
+    if key_map.get(OBS_ENV_STATE, OBS_ENV_STATE) in own:
+        blocks.append(
+            (OBS_ENV_STATE, _column(hf, key_map.get(OBS_ENV_STATE, OBS_ENV_STATE), n).astype(np.float64))
+        )
+    actions = _column(hf, key_map.get(ACTION, ACTION), n).astype(np.float64)
     lengths: dict[int, int] = {}
     starts: dict[int, int] = {}
     uniq, first, counts = np.unique(episode_index, return_index=True, return_counts=True)
@@ -563,7 +601,17 @@ def read_source(dataset) -> SourceData:
     check_task_indices(dataset, _column(hf, "task_index", n)[:, 0].astype(np.int64))
     tasks = {int(ep["episode_index"]): list(ep["tasks"]) for ep in dataset.meta.episodes}
     source = SourceData(
-        dataset, Path(dataset.root), episode_index, frame_index, blocks, actions, lengths, tasks, starts
+        dataset,
+        Path(dataset.root),
+        episode_index,
+        frame_index,
+        blocks,
+        actions,
+        lengths,
+        tasks,
+        starts,
+        key_map=dict(key_map),
+        features=dict(features or {}),
     )
     for name, values in source.blocks + [("action", actions)]:
         try:

@@ -1,12 +1,17 @@
-"""Checking that another dataset (an expert dataset, a prior) matches the main one, with explicit renames.
+"""Feature names: every dataset's renamed into the output's, and another dataset (an expert dataset, a prior)
+checked to match the main one.
 
 Every source of a retrieval run must share fps and the feature layout: the same features with the same dtype,
 shape and per-dimension *names* (``features_equal_for_merge`` compares names as well as shapes). Where a
-dataset only names things differently, the user says how they correspond:
+dataset only names things differently, the user says how they correspond, once for every dataset read (the
+main one included; a rename applies to each dataset that has the name):
 
-- ``--camera-map other_key=main_key``: a camera recorded under another key (``observation.images.wrist`` for
-  ``observation.images.hand``). The source's frames are read, cached and written under its own key.
-- ``--joint-map other_name=main_name``: a state/action dimension named differently (``shoulder_pan`` for
+- a feature map ``name=output_name`` (:func:`feature_renames`): a feature under another key, e.g.
+  ``observation.joint_positions=observation.state``, ``actions=action`` or
+  ``observation.images.head_cam=observation.images.cam_high``. The output holds it under the output name;
+  its values and video files are read from the dataset's own key.
+- a camera map ``name=output_name`` (cameras in either spelling, ``wrist=hand``): the same for cameras.
+- a joint map ``name=output_name``: a state/action dimension named differently (``shoulder_pan`` for
   ``joint_1``). Only the name changes; the dimensions must already be in the main dataset's order.
 """
 
@@ -37,6 +42,63 @@ def parse_name_map(
             raise SBRError(f"{flag} maps {other!r} twice ({mapping[other]!r} and {main!r}); keep one.")
         mapping[other] = main
     return mapping
+
+
+def feature_renames(feature_map: dict[str, str], camera_map: dict[str, str]) -> dict[str, str]:
+    """The dataset key -> output key renames of a feature map (full keys) and a camera map (camera names in
+    either spelling), as one mapping.
+
+    Raises:
+        SBRError: A key renamed two ways, or two keys renamed to one name.
+    """
+    renames = dict(feature_map)
+    for name, output in camera_map.items():
+        key, target = camera_key(name), camera_key(output)
+        if renames.get(key, target) != target:
+            raise SBRError(
+                f"{key} is renamed to both {renames[key]} (feature map) and {target} (camera map); keep one."
+            )
+        renames[key] = target
+    return renames
+
+
+def renamed_keys(features: dict, renames: dict[str, str], what: str) -> dict[str, str]:
+    """The output key -> dataset key of each feature of ``features`` that ``renames`` renames.
+
+    Args:
+        features: The dataset's features (``meta.features``).
+        renames: Dataset key -> output key (:func:`feature_renames`); keys the dataset lacks are skipped.
+        what: How messages call the dataset (``source dataset``, ``prior dataset p1``).
+
+    Raises:
+        SBRError: Two features would end up under one name (two renamed to it, or one renamed onto a
+            feature the dataset keeps), or a rename touches a column every dataset has.
+    """
+    key_map = {}
+    for own, output in renames.items():
+        if own not in features or own == output:
+            continue
+        if own in DEFAULT_KEYS or output in DEFAULT_KEYS:
+            raise SBRError(f"The {what}: {own}={output} renames a column every LeRobotDataset has; drop it.")
+        if output in key_map:
+            raise SBRError(
+                f"The {what}: {key_map[output]} and {own} are both renamed to {output}; keep one of the two."
+            )
+        if output in features and output not in renames:
+            raise SBRError(
+                f"The {what} has both {own} and {output}, and {own} is renamed to {output}; rename "
+                f"{output} too (e.g. {output}=observation.{output.split('.')[-1]}_unused) or drop the rename."
+            )
+        key_map[output] = own
+    return key_map
+
+
+def output_names(features: dict, key_map: dict[str, str], joint_map: dict[str, str]) -> dict:
+    """A dataset's user features as the output names them: keys through ``key_map`` (output -> own),
+    state/action dimension names through ``joint_map``."""
+    own_to_output = {own: output for output, own in key_map.items()}
+    renamed = {own_to_output.get(k, k): ft for k, ft in _user_features(features).items()}
+    return mapped_features(renamed, {}, joint_map)
 
 
 def _user_features(features: dict) -> dict:
@@ -71,18 +133,14 @@ def mapped_features(features: dict, camera_map: dict[str, str], joint_map: dict[
     return out
 
 
-def output_key_map(dataset, camera_map: dict[str, str]) -> dict[str, str]:
-    """The main dataset's key of each renamed camera of ``dataset`` -> its key in ``dataset``."""
-    present = set(dataset.meta.features)
-    return {camera_key(v): camera_key(k) for k, v in camera_map.items() if camera_key(k) in present}
-
-
 def check_same_features(
     main,
     other,
     what: str = "expert dataset",
     camera_map: dict[str, str] | None = None,
     joint_map: dict[str, str] | None = None,
+    main_features: dict | None = None,
+    key_map: dict[str, str] | None = None,
 ) -> None:
     """Raises :class:`SBRError` when ``other``'s features or fps differ from the main dataset's.
 
@@ -94,13 +152,18 @@ def check_same_features(
         main: The main LeRobotDataset.
         other: The dataset to check.
         what: How the message calls ``other`` (``expert dataset``, ``prior dataset p1``).
-        camera_map: ``other_key -> main_key`` camera renames.
+        camera_map: ``other_key -> main_key`` camera renames (either spelling).
         joint_map: ``other_name -> main_name`` state/action dimension renames.
+        main_features: The main dataset's user features under the output's names (:func:`output_names`);
+            default: its own.
+        key_map: ``output_key -> other_key`` feature renames of ``other`` (:func:`renamed_keys`).
     """
     from lerobot.datasets.feature_utils import features_equal_for_merge
 
-    a = _user_features(main.meta.features)
-    b = mapped_features(_user_features(other.meta.features), camera_map or {}, joint_map or {})
+    a = main_features if main_features is not None else _user_features(main.meta.features)
+    b = mapped_features(
+        output_names(other.meta.features, key_map or {}, {}), camera_map or {}, joint_map or {}
+    )
     name = f"The {what} ({other.repo_id} at {other.root})"
     if not features_equal_for_merge(a, b):
         only_main, only_other = sorted(set(a) - set(b)), sorted(set(b) - set(a))
@@ -127,6 +190,11 @@ def _hint(only_main: list[str], only_other: list[str], differ: list[str]) -> str
         k.startswith(IMAGE_PREFIX) for k in only_other
     ):
         return "If a camera is only named differently, map it with --camera-map OTHER=MAIN."
+    if only_main and only_other:
+        return (
+            "If a feature is only named differently, map it with --dataset.feature_map=[OTHER=MAIN] "
+            "(--feature-map OTHER=MAIN)."
+        )
     if any("names" in d for d in differ):
         return (
             "If joints are only named differently (same order), map them with --joint-map OTHER=MAIN; "

@@ -79,11 +79,11 @@ class OutputEpisode:
 
 
 def output_features(source: SourceData) -> dict:
-    """The source's user features (dtype, shape, names; videos included) plus the SBR columns."""
+    """The source's user features (dtype, shape, names; videos included) under the output's names
+    (:attr:`SourceData.output_features`), plus the SBR columns."""
     features = {
         key: {"dtype": ft["dtype"], "shape": tuple(ft["shape"]), "names": ft.get("names")}
-        for key, ft in source.dataset.meta.features.items()
-        if key not in DEFAULT_KEYS
+        for key, ft in source.output_features.items()
     }
     clash = sorted(set(features) & set(SBR_FEATURES))
     if clash:
@@ -121,13 +121,16 @@ def _sbr_columns(episode: OutputEpisode) -> dict[str, np.ndarray]:
     }
 
 
-def with_source_stats(own: dict, source: dict | None) -> dict:
+def with_source_stats(own: dict, source: dict | None, key_map: dict[str, str] | None = None) -> dict:
     """``own`` with the observation and action stats of ``source`` wherever both have the feature with the
-    same shape (``--normalization-stats source``); every other key (``sbr.*``, indices) keeps its own."""
+    same shape (``--normalization-stats source``); every other key (``sbr.*``, indices) keeps its own.
+    ``key_map`` (output key -> the source's) names the source's stats as the output does."""
     from lerobot.utils.constants import ACTION, OBS_PREFIX
 
     merged = dict(own)
-    for key, stats in (source or {}).items():
+    own_to_output = {v: k for k, v in (key_map or {}).items()}
+    for name, stats in (source or {}).items():
+        key = own_to_output.get(name, name)
         if not (key == ACTION or key.startswith(OBS_PREFIX)) or key not in own:
             continue
         if np.shape(stats.get("mean")) == np.shape(own[key].get("mean")):
@@ -185,7 +188,8 @@ def write_episode(
     for lo in range(rows.start, rows.stop, chunk_frames):
         chunk = slice(lo, min(rows.stop, lo + chunk_frames))
         n = chunk.stop - chunk.start
-        columns = hf.with_format("numpy", columns=plain_keys + ["task_index"])[chunk]
+        own = {k: source.source_key(k) for k in plain_keys}
+        columns = hf.with_format("numpy", columns=[*own.values(), "task_index"])[chunk]
         videos = {
             key: _decode_chunk(source, source.source_key(key), episode.source_episode, chunk)
             for key in video_keys
@@ -195,7 +199,7 @@ def write_episode(
             i = chunk.start - rows.start + j
             frame: dict = {"task": task_names[int(task_index[j])]}
             for key in plain_keys:
-                frame[key] = _plain_value(columns[key][j], features[key])
+                frame[key] = _plain_value(columns[own[key]][j], features[key])
             for key, frames in videos.items():
                 frame[key] = frames[j]
             for key, values in sbr.items():
@@ -270,17 +274,18 @@ def _episode_columns(episode: OutputEpisode, features: dict) -> tuple[dict, list
         for k, ft in features.items()
         if k not in SBR_FEATURES and k not in DEFAULT_KEYS and ft["dtype"] != "video"
     ]
-    rows = hf.with_format("numpy", columns=user_keys + ["task_index", "timestamp"])[_episode_rows(episode)]
+    own = {k: episode.source.source_key(k) for k in user_keys}
+    rows = hf.with_format("numpy", columns=[*own.values(), "task_index", "timestamp"])[_episode_rows(episode)]
     n = episode.length
     columns: dict = {}
     for key in user_keys:
-        ft = features[key]
+        ft, values = features[key], rows[own[key]]
         if ft["dtype"] == "string":
-            columns[key] = [str(v) for v in rows[key]]
+            columns[key] = [str(v) for v in values]
         elif tuple(ft["shape"]) == (1,):
-            columns[key] = np.asarray(rows[key], dtype=ft["dtype"]).reshape(n)
+            columns[key] = np.asarray(values, dtype=ft["dtype"]).reshape(n)
         else:
-            columns[key] = np.asarray(rows[key], dtype=ft["dtype"]).reshape(n, *ft["shape"])
+            columns[key] = np.asarray(values, dtype=ft["dtype"]).reshape(n, *ft["shape"])
     columns.update(_sbr_columns(episode))
     timestamps = np.asarray(rows["timestamp"], dtype=np.float64).reshape(n)
     columns["timestamp"] = (timestamps - timestamps[0]).astype(np.float32)
@@ -330,7 +335,8 @@ def _write_ranges(
     """Writes every episode with :func:`_write_range_episode`; the cameras' ``info`` is the template's."""
     meta = dataset_out.meta
     for key in meta.video_keys:
-        meta.info.features[key]["info"] = dict(template.dataset.meta.features[key].get("info") or {})
+        own = template.dataset.meta.features[template.source_key(key)]
+        meta.info.features[key]["info"] = dict(own.get("info") or {})
     writers = _RangeWriters(
         rows=EpisodeRowsWriter(meta),
         videos=VideoRangeLinker(Path(meta.root), meta.video_path, meta.chunks_size, link=link_videos),
@@ -418,6 +424,6 @@ def write_dataset(
         dataset_out.finalize()
     stats = dataset_out.meta.stats
     if source_stats is not None:
-        stats = dataset_out.meta.stats = with_source_stats(stats, source_stats)
+        stats = dataset_out.meta.stats = with_source_stats(stats, source_stats, template.key_map)
     write_sorted_stats(Path(root), stats)
     return dataset_out

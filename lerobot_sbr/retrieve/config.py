@@ -59,22 +59,45 @@ class DatasetConfig:
     # Source episodes to leave out, e.g. '12,40-45' (those whose data or video files are missing or
     # damaged: LeRobot opens the others only).
     exclude_episodes: str | None = None
-    # Cameras of the expert dataset or priors named otherwise than the source's: OTHER=MAIN pairs,
-    # e.g. [wrist=hand].
+    # Features stored under other names than LeRobot's, in any dataset read (this one, an expert dataset,
+    # priors): NAME=OUTPUT_NAME pairs, e.g. [observation.joint_positions=observation.state,actions=action,
+    # observation.images.head_cam=observation.images.cam_high]. The output holds them under OUTPUT_NAME.
+    feature_map: list[str] | None = None
+    # The same for cameras, in either spelling: NAME=OUTPUT_NAME pairs, e.g. [wrist=hand].
     camera_map: list[str] | None = None
-    # State/action dimension names of the expert dataset or priors that differ from the source's (same
-    # order): OTHER=MAIN pairs.
+    # State/action dimension names that differ between datasets (same order): NAME=OUTPUT_NAME pairs.
     joint_map: list[str] | None = None
 
     def validate(self) -> None:
-        from lerobot_sbr.datasets.source_matching import parse_name_map
-
         if not self.repo_id:
             raise SBRError(
                 "--dataset.repo_id is required (or --repo-id), e.g. --dataset.repo_id=user/pour_tea."
             )
-        parse_name_map(self.camera_map, "--dataset.camera_map")
-        parse_name_map(self.joint_map, "--dataset.joint_map")
+        self.renames()
+        self.joint_renames()
+
+    def renames(self) -> dict[str, str]:
+        """Every feature rename (``feature_map`` and ``camera_map``): dataset key -> output key.
+
+        Raises:
+            SBRError: A malformed pair, or a key renamed two ways.
+        """
+        from lerobot_sbr.datasets.source_matching import feature_renames, parse_name_map
+
+        features = parse_name_map(
+            self.feature_map,
+            "--dataset.feature_map",
+            "NAME=OUTPUT_NAME",
+            "[observation.joint_positions=observation.state]",
+        )
+        cameras = parse_name_map(self.camera_map, "--dataset.camera_map")
+        return feature_renames(features, cameras)
+
+    def joint_renames(self) -> dict[str, str]:
+        """``joint_map`` as a dict: a dataset's dimension name -> the output's."""
+        from lerobot_sbr.datasets.source_matching import parse_name_map
+
+        return parse_name_map(self.joint_map, "--dataset.joint_map")
 
 
 @dataclass
@@ -431,10 +454,16 @@ class OutputConfig:
     root: str | None = None
     # Replace an existing output folder.
     force: bool = False
-    # Context frames (weight 0) before each segment: the policy's observation history - 1.
-    context_before: int = 0
-    # Context frames (weight 0) after each segment: the policy's action chunk - 1.
-    context_after: int = 9
+    # The policy type the output is for: sets context_before/context_after from that policy config's
+    # defaults (baku_sbr: 0/9, chunk 10; act_sbr: 0/99, chunk 100; diffusion_sbr: 1/62, 2 observation
+    # steps and horizon 64) and names it in the printed Next: command and the dataset card.
+    policy: Literal["baku_sbr", "act_sbr", "diffusion_sbr"] = "baku_sbr"
+    # Context frames (weight 0) before each segment: the policy's observation history - 1 (default: from
+    # output.policy).
+    context_before: int | None = None
+    # Context frames (weight 0) after each segment: the policy's action chunk - 1 (default: from
+    # output.policy).
+    context_after: int | None = None
     # Write only retrieved frames (no weight-0 context frames, segments split at holes), for policies that
     # ignore sbr.weight (act, diffusion, ...); context_before/context_after are then unused.
     for_unweighted_policy: bool = False
@@ -464,9 +493,19 @@ class OutputConfig:
         """The output repo id: ``repo_id``, or the source's with :attr:`suffix`."""
         return self.repo_id or f"{dataset.repo_id}{self.suffix}"
 
+    def resolve_context(self) -> None:
+        """Fills ``context_before``/``context_after`` left unset from ``policy``'s config defaults."""
+        if self.context_before is None or self.context_after is None:
+            from lerobot_sbr.retrieve.policy_context import policy_context
+
+            before, after = policy_context(self.policy)
+            self.context_before = before if self.context_before is None else self.context_before
+            self.context_after = after if self.context_after is None else self.context_after
+
     def validate(self) -> None:
-        if self.context_before < 0 or self.context_after < 0:
+        if (self.context_before or 0) < 0 or (self.context_after or 0) < 0:
             raise SBRError("--output.context_before and --output.context_after must be >= 0.")
+        self.resolve_context()
         if self.dry_run_deltas is not None and not self.dry_run:
             raise SBRError(
                 f"Several δ values ({self.dry_run_deltas}) are only allowed with --dry-run "

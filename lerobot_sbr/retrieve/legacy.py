@@ -51,6 +51,7 @@ ALIASES: dict[str, Alias] = {
     "root": Alias("dataset.root"),
     "revision": Alias("dataset.revision"),
     "exclude_episodes": Alias("dataset.exclude_episodes"),
+    "feature_map": Alias("dataset.feature_map", "list"),
     "camera_map": Alias("dataset.camera_map", "list"),
     "joint_map": Alias("dataset.joint_map", "list"),
     "expert_episodes": _expert("episodes", "episodes"),

@@ -12,6 +12,8 @@ import numpy as np
 
 from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
 from lerobot_sbr.datasets.reading import (
+    DEFAULT_KEYS,
+    IMAGE_PREFIX,
     SourceData,
     load_lerobot_dataset,
     read_source,
@@ -25,9 +27,9 @@ from lerobot_sbr.datasets.retrieval_output import (
     PRIOR_ROLE,
     prior_name,
 )
-from lerobot_sbr.datasets.source_matching import check_same_features, output_key_map, parse_name_map
+from lerobot_sbr.datasets.source_matching import check_same_features, output_names, renamed_keys
 from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import FeatureNotFoundError, SBRError
 from lerobot_sbr.retrieve.config import (
     DatasetConfig,
     ExpertConfig,
@@ -86,6 +88,30 @@ class Pool:
     camera_stats: dict
     priors: list[int] = field(default_factory=list)
     prior_episodes: dict[int, list[int]] = field(default_factory=dict)
+
+    @property
+    def unused_cameras(self) -> dict[str, str]:
+        """Every camera (video or image feature, by its output name) of the datasets read that the search
+        does not use, with why: the output still holds it, and policies train on it."""
+        unused: dict[str, str] = {}
+        for source in self.sources:
+            own_names = {output: own for output, own in source.key_map.items()}
+            for key, ft in source.output_features.items():
+                if ft.get("dtype") not in ("video", "image") or key in self.cameras or key in unused:
+                    continue
+                own = own_names.get(key, key)
+                if not own.startswith(IMAGE_PREFIX):
+                    unused[key] = (
+                        f"stored as {own}, outside {IMAGE_PREFIX}*, where the search reads cameras"
+                        if own == key
+                        else f"stored as {own}, outside {IMAGE_PREFIX}*, where the search reads cameras "
+                        "(the output holds it as " + key + ")"
+                    )
+                elif self.image_kind == "none":
+                    unused[key] = "camera features are off (--camera_features.type=none)"
+                else:
+                    unused[key] = "not in --camera_features.cameras"
+        return unused
 
     @property
     def main(self) -> SourceData:
@@ -165,30 +191,63 @@ class Pool:
 def read_sources(
     dataset: DatasetConfig, expert: ExpertConfig, priors: PriorsConfig, cache_dir: str | None = None
 ) -> list[SourceData]:
-    """The source dataset, then the expert dataset when there is one, then the priors; each checked to
-    match the source's features and fps (after the dataset's ``camera_map``/``joint_map``). A ``cache_dir``
-    (``--camera_features.cache_dir``) inside one of their folders is refused before any is read."""
+    """The source dataset, then the expert dataset when there is one, then the priors; each with its
+    features named as the output names them (``dataset.feature_map``/``camera_map``/``joint_map``, applied to
+    every dataset that has the name) and checked to match the source's features and fps. A ``cache_dir``
+    (``--camera_features.cache_dir``) inside one of their folders is refused before any is read.
+
+    Raises:
+        SBRError: A dataset that cannot be read or does not match, or a rename whose name no dataset has.
+    """
     check_cache_dir(cache_dir, dataset, expert, priors)
-    main = read_source(
-        load_lerobot_dataset(
-            dataset.repo_id, dataset.root, dataset.revision, exclude_episodes=dataset.exclude_episodes
-        )
+    renames, joints = dataset.renames(), dataset.joint_renames()
+    loaded = load_lerobot_dataset(
+        dataset.repo_id, dataset.root, dataset.revision, exclude_episodes=dataset.exclude_episodes
     )
+    main = _read_renamed(loaded, renames, joints, "source dataset")
     others = []
     if isinstance(expert, ExpertDataset):
         others.append((expert.repo_id, expert.root, "--expert.root", "expert dataset"))
     for i, repo in enumerate(priors.repo_ids):
         others.append((repo, priors.root(i), "--priors.roots", f"prior dataset {prior_name(i + 1)}"))
-    cameras = parse_name_map(dataset.camera_map, "--dataset.camera_map")
-    joints = parse_name_map(dataset.joint_map, "--dataset.joint_map")
     sources = [main]
     for repo, root, flag, what in others:
         other = load_lerobot_dataset(repo, root, flag=flag)
-        check_same_features(main.dataset, other, what, cameras, joints)
-        source = read_source(other)
-        source.key_map = output_key_map(other, cameras)
-        sources.append(source)
+        key_map = renamed_keys(other.meta.features, renames, f"{what} ({repo})")
+        check_same_features(
+            main.dataset, other, what, joint_map=joints, main_features=main.features, key_map=key_map
+        )
+        sources.append(_read_renamed(other, renames, joints, what))
+    _check_renames_used(renames, sources)
     return sources
+
+
+def _read_renamed(dataset, renames: dict[str, str], joints: dict[str, str], what: str) -> SourceData:
+    """:func:`read_source` with the dataset's features renamed into the output's names; a missing state or
+    action is worded with the flag that maps one."""
+    key_map = renamed_keys(dataset.meta.features, renames, f"{what} ({dataset.repo_id})")
+    try:
+        return read_source(dataset, key_map, output_names(dataset.meta.features, key_map, joints))
+    except FeatureNotFoundError as e:
+        name = e.candidates[0] if e.candidates else "NAME"
+        raise SBRError(
+            f"{e} Map it with --dataset.feature_map=[{name}={e.feature}] (old: --feature-map "
+            f"{name}={e.feature}); several go in one list, e.g. "
+            "--dataset.feature_map=[observation.joint_positions=observation.state,actions=action]."
+        ) from e
+
+
+def _check_renames_used(renames: dict[str, str], sources: list[SourceData]) -> None:
+    """Raises :class:`SBRError` for a rename whose name none of the datasets has (a typo would otherwise
+    rename nothing, silently)."""
+    present = set().union(*(s.dataset.meta.features for s in sources))
+    unknown = sorted(k for k in renames if k not in present)
+    if unknown:
+        features = sorted(k for k in sources[MAIN_SOURCE].dataset.meta.features if k not in DEFAULT_KEYS)
+        raise SBRError(
+            f"--dataset.feature_map/--dataset.camera_map renames {unknown}, which no dataset of this run has "
+            f"(the source dataset's features are {features}); fix the name or drop the pair."
+        )
 
 
 def handle_load(

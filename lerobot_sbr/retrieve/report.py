@@ -11,6 +11,7 @@ import numpy as np
 
 from lerobot_sbr import __version__
 from lerobot_sbr.constants import WEIGHTED_POLICIES
+from lerobot_sbr.datasets.reading import IMAGE_PREFIX
 from lerobot_sbr.datasets.retrieval_output import EXPERT_SOURCE, MAIN_SOURCE, RetrievalReport
 from lerobot_sbr.datasets.writing import OutputEpisode
 from lerobot_sbr.engine.search import SearchConfig, SearchResult
@@ -31,6 +32,7 @@ from lerobot_sbr.retrieve.config import (
     OutputConfig,
 )
 from lerobot_sbr.retrieve.output_order import output_episode_numbers
+from lerobot_sbr.retrieve.policy_context import policy_context, policy_shape
 from lerobot_sbr.retrieve.pool import Pool
 from lerobot_sbr.retrieve.stages import DeltaRun
 from lerobot_sbr.versions import package_versions
@@ -70,12 +72,20 @@ class RunParameters:
             "ilid_threshold": self.method.threshold if ilid else None,
             "world_model": config_dict(self.encoder.world_model(self.seed)),
             "seed": self.seed,
+            "policy": self.output.policy,
+            "policy_defaults": policy_defaults(self.output.policy),
             "context_before": self.output.context_before,
             "context_after": self.output.context_after,
             "device": self.device,
             "for_unweighted_policy": self.output.for_unweighted_policy,
             "reencode": self.output.reencode,
         }
+
+
+def policy_defaults(policy: str) -> dict:
+    """The context ``policy``'s config defaults need, and what of them sets it (for the card)."""
+    before, after = policy_context(policy)
+    return {"context_before": before, "context_after": after, "shape": policy_shape(policy)}
 
 
 def expert_selection(expert: ExpertConfig) -> dict:
@@ -125,6 +135,7 @@ def build_report(
         image_features={
             "kind": pool.image_kind,
             "cameras": pool.cameras,
+            "not_used": pool.unused_cameras,
             "scratch_frames": None if pool.images is None else list(pool.images.shape[1:]),
             "cache": _camera_stats_summary(pool.camera_stats),
         },
@@ -144,8 +155,11 @@ def _describe_sources(pool: Pool, revision: str | None, prior_tasks: list[str]) 
         entry["revision"] = revision if i == MAIN_SOURCE else None
         entry["num_episodes"] = len(source.episodes)
         entry["num_frames"] = int(len(source.episode_index))
-        if source.key_map:
-            entry["camera_map"] = dict(source.key_map)
+        if source.key_map:  # output key -> the dataset's own
+            entry["feature_map"] = dict(source.key_map)
+            cameras = {k: v for k, v in source.key_map.items() if k.startswith(IMAGE_PREFIX)}
+            if cameras:
+                entry["camera_map"] = cameras
         if i in pool.priors:
             entry["episodes_used"] = len(pool.prior_episodes[i])
             entry["prior_tasks"] = list(prior_tasks)

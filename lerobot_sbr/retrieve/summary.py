@@ -5,6 +5,7 @@ from __future__ import annotations
 from lerobot_sbr.constants import REPORT_NAME, WEIGHTED_POLICIES
 from lerobot_sbr.engine.weight_share import weight_share
 from lerobot_sbr.retrieve.next_command import next_lines
+from lerobot_sbr.retrieve.policy_context import UNWEIGHTED_TYPES
 from lerobot_sbr.retrieve.retrieved_share import retrieved_share_lines
 
 
@@ -53,9 +54,21 @@ def _output_lines(outcome) -> list[str]:
     )
     lines.append(weights_line(out.get("flavour") == "unweighted"))
     lines.append(f"The retrieved frames carry {out['retrieved_weight_share']:.0%} of the total sbr.weight.")
-    policy = "act" if out.get("flavour") == "unweighted" else "act_sbr"
+    policy = outcome.report["parameters"].get("policy", "baku_sbr")
+    if out.get("flavour") == "unweighted":
+        policy = UNWEIGHTED_TYPES[policy]
     lines += next_lines(outcome.output_repo_id, outcome.output_root, policy)
     return lines
+
+
+def unused_camera_lines(image_features: dict) -> list[str]:
+    """One line naming the cameras the search left out, and why (nothing when it used every one)."""
+    unused = image_features.get("not_used") or {}
+    if not unused:
+        return []
+    used = ", ".join(image_features.get("cameras") or []) or "none"
+    listed = "; ".join(f"{key} ({why})" for key, why in unused.items())
+    return [f"Cameras not used by the search (used: {used}): {listed}. The output still holds them."]
 
 
 def summary_lines(outcome) -> list[str]:
@@ -68,6 +81,7 @@ def summary_lines(outcome) -> list[str]:
         f"Expert: {outcome.num_expert_episodes} episodes, {outcome.num_expert_frames} frames; imperfect: "
         f"{outcome.num_imperfect_frames} frames."
     ]
+    lines += unused_camera_lines(outcome.report.image_features or {})
     lines += _delta_choice_lines(outcome.report.delta_selection)
     lines.append(
         f"{'delta':>7} {'radius':>10} {'expert-like':>11} {'total':>7} {'weight share':>12}  "

@@ -12,17 +12,13 @@ import logging
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from lerobot_sbr.retrieve.config import ExpertDataset, RetrieveConfig
+from lerobot_sbr.retrieve.config import RetrieveConfig
 from lerobot_sbr.retrieve.legacy import ALIASES, alias_of
 
 logger = logging.getLogger(__name__)
 
 # The old --delta-criterion sets no key (holdout is the one criterion left); it is given as this name.
 DELTA_CRITERION = "delta_criterion"
-
-
-def _reads_one_dataset(c: RetrieveConfig) -> bool:
-    return not c.priors.repo_ids and not isinstance(c.expert, ExpertDataset)
 
 
 # Dotted key -> (whether the key does nothing with this config, why). Checked only for keys given (on the
@@ -32,16 +28,6 @@ UNUSED_WHEN: dict[str, tuple[Callable[[RetrieveConfig], bool], str]] = {
         lambda c: not c.priors.repo_ids,
         "it chooses which episodes of the priors to retrieve from, and no --priors.repo_ids "
         "(--prior-repo-id) is given (every imperfect episode of the source is always used)",
-    ),
-    "dataset.camera_map": (
-        _reads_one_dataset,
-        "it renames the cameras of an expert dataset (--expert.type=dataset) or of priors "
-        "(--priors.repo_ids), and this run reads only the source dataset",
-    ),
-    "dataset.joint_map": (
-        _reads_one_dataset,
-        "it renames the state/action dimensions of an expert dataset (--expert.type=dataset) or of priors "
-        "(--priors.repo_ids), and this run reads only the source dataset",
     ),
     DELTA_CRITERION: (
         lambda c: not c.experimental.auto_delta,

@@ -129,8 +129,16 @@ def test_tags_and_card_text_survive_push_to_hub(main_run, monkeypatch, tmp_path)
 # Flavour -> (policy types whose command the card gives, words the card must hold, words it must not).
 FLAVOURS = {
     "weighted": (
-        ("baku_sbr", "act_sbr", "diffusion_sbr"),
-        ["Plain `act`, `diffusion`", "its 17 weight-0 context frames", "Context padding", "-2 context"],
+        ("act_sbr",),
+        [
+            "Plain `act`, `diffusion`",
+            "its 17 weight-0 context frames",
+            "Context padding: 0 frame(s) before, 99 after each segment, weight 0 (17 in all), sized for "
+            "`act_sbr` (action chunk 100: its chunks stay inside real frames)",
+            "-2 context",
+            "The other weighted types (`diffusion_sbr`, `baku_sbr`) train on it too",
+            "`--output.policy=TYPE`",
+        ],
         ["No context frames"],
     ),
     "unweighted": (
@@ -147,6 +155,8 @@ def test_card_says_how_to_train_with_each_policy_type(tmp_path, flavour):
     report = _report(_source(tmp_path, "src", "mit"))
     report["output"] |= {"flavour": flavour, "context_frames": 17 if flavour == "weighted" else 0}
     report["parameters"]["for_unweighted_policy"] = flavour == "unweighted"
+    defaults = {"context_before": 0, "context_after": 99, "shape": "action chunk 100"}
+    report["parameters"] |= {"policy": "act_sbr", "policy_defaults": defaults, "context_after": 99}
     text = sbr_dataset_card(report, None, "test/out_sbr").text
     for policy in policies:
         command = (
@@ -160,6 +170,17 @@ def test_card_says_how_to_train_with_each_policy_type(tmp_path, flavour):
         assert words in text, words
     for words in absent:
         assert words not in text, words
+
+
+def test_card_says_when_the_context_was_set_by_hand_and_reads_old_reports(tmp_path):
+    report = _report(_source(tmp_path, "src", "mit"))
+    text = sbr_dataset_card(report, None, "test/out_sbr").text  # a report from before output.policy
+    assert "--policy.type=baku_sbr" in text and "sized for `" not in text
+    defaults = {"context_before": 1, "context_after": 62, "shape": "2 observation steps, horizon 64"}
+    report["parameters"] |= {"policy": "diffusion_sbr", "policy_defaults": defaults}
+    text = sbr_dataset_card(report, None, "test/out_sbr").text
+    assert "--policy.type=diffusion_sbr" in text
+    assert "sized for `diffusion_sbr` (2 observation steps, horizon 64 needs 1 before and 62 after" in text
 
 
 def test_citation_has_year_and_link_and_the_figure_is_explained(tmp_path):

@@ -6,9 +6,11 @@ import pytest
 
 from lerobot_sbr.datasets.source_matching import (
     check_same_features,
+    feature_renames,
     mapped_features,
-    output_key_map,
+    output_names,
     parse_name_map,
+    renamed_keys,
 )
 from lerobot_sbr.errors import SBRError
 
@@ -59,7 +61,42 @@ def test_a_camera_named_otherwise_fails_with_a_hint_then_passes_with_the_map():
     with pytest.raises(SBRError, match=r"prior dataset p2 \['observation.images.wrist'\].*--camera-map"):
         check_same_features(_dataset(_features()), _dataset(other), "prior dataset p2")
     check_same_features(_dataset(_features()), _dataset(other), camera_map={"wrist": "top"})
-    assert output_key_map(_dataset(other), {"wrist": "top"}) == {CAMERA: "observation.images.wrist"}
+    renames = feature_renames({}, {"wrist": "top"})
+    assert renamed_keys(other, renames, "prior") == {CAMERA: "observation.images.wrist"}
+    key_map = renamed_keys(other, renames, "prior")
+    check_same_features(_dataset(_features()), _dataset(other), key_map=key_map)
+
+
+def test_features_of_any_name_are_renamed_into_the_output_names():
+    other = _features()
+    other["observation.joint_positions"] = other.pop("observation.state")
+    other["actions"] = other.pop("action")
+    renames = {"observation.joint_positions": "observation.state", "actions": "action"}
+    key_map = renamed_keys(other, renames, "source dataset")
+    assert key_map == {"observation.state": "observation.joint_positions", "action": "actions"}
+    named = output_names(other, key_map, {})
+    assert set(named) == {"observation.state", "action", CAMERA}  # timestamp, a default column, left out
+    assert named["action"] == _features()["action"]
+    with pytest.raises(SBRError, match="observation.state"):
+        check_same_features(_dataset(_features()), _dataset(other), "prior dataset p1")
+    check_same_features(_dataset(_features()), _dataset(other), key_map=key_map)
+
+
+def test_renames_that_would_merge_two_features_are_refused():
+    features = _features(observation__velocity={"dtype": "float32", "shape": [2], "names": None})
+    with pytest.raises(SBRError, match="both renamed to observation.q"):
+        renamed_keys(features, {"observation.velocity": "observation.q", "action": "observation.q"}, "d")
+    with pytest.raises(SBRError, match="has both observation.velocity and observation.state"):
+        renamed_keys(features, {"observation.velocity": "observation.state"}, "d")
+    swap = {"observation.velocity": "observation.state", "observation.state": "observation.old_state"}
+    assert renamed_keys(features, swap, "d") == {
+        "observation.state": "observation.velocity",
+        "observation.old_state": "observation.state",
+    }
+    with pytest.raises(SBRError, match="renames a column every LeRobotDataset has"):
+        renamed_keys(features, {"timestamp": "observation.t"}, "d")
+    with pytest.raises(SBRError, match="renamed to both"):
+        feature_renames({"observation.images.wrist": "observation.images.a"}, {"wrist": "b"})
 
 
 def test_joint_names_map_renames_in_lists_and_dicts_without_reordering():

@@ -487,7 +487,7 @@ def test_unweighted_flavour_writes_only_retrieved_frames(cli, fast_args, toy_pla
     weighted = cli([*args, "--output-root", tmp_path / "weighted"])
     unweighted = cli([*args, "--output-root", tmp_path / "unweighted", "--for-unweighted-policy"])
     assert weighted.rc == 0 and unweighted.rc == 0, weighted.err + unweighted.err
-    assert "--policy.type=act_sbr" in weighted.out and "act_sbr, diffusion_sbr, baku_sbr" in weighted.out
+    assert "--policy.type=baku_sbr" in weighted.out and "act_sbr, diffusion_sbr, baku_sbr" in weighted.out
     assert "--policy.type=act " in unweighted.out and "unweighted flavour" in unweighted.out
     cols = {}
     for name in ("weighted", "unweighted"):

@@ -256,7 +256,7 @@ def _small_dataset(root, repo_id, drop: str | None = None, nan_at: tuple[int, in
 def test_missing_state_or_action(cli, fast_args, tmp_path, feature):
     source = _small_dataset(tmp_path / "src", "lerobot_sbr/no_feature", drop=feature)
     result = retrieve(cli, fast_args, source, tmp_path / "out", "--expert-episodes", "0-1")
-    assert_fails(result, f"no '{feature}' feature", "modify_features")
+    assert_fails(result, f"no '{feature}' feature", "--dataset.feature_map=[", f"={feature}]")
     assert_nothing_written(tmp_path / "out", source)
 
 

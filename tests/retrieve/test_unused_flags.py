@@ -29,18 +29,6 @@ CASES = {
         ["--priors.tasks=[all]"],
         ["--priors.tasks=[all]", "--priors.repo_ids=[lab/play]"],
     ),
-    "dataset.camera_map": (
-        ["--camera-map", "wrist=hand"],
-        ["--camera-map", "wrist=hand", "--prior-repo-id", "lab/p"],
-        ["--dataset.camera_map=[wrist=hand]"],
-        ["--dataset.camera_map=[wrist=hand]", "--priors.repo_ids=[lab/p]"],
-    ),
-    "dataset.joint_map": (
-        ["--joint-map", "j1=j2"],
-        ["--joint-map", "j1=j2", "--prior-repo-id", "lab/p"],
-        ["--dataset.joint_map=[j1=j2]"],
-        ["--dataset.joint_map=[j1=j2]", "--priors.repo_ids=[lab/p]"],
-    ),
     "delta_criterion": (
         ["--delta-criterion", "holdout", "--delta", "0.9"],
         ["--delta-criterion", "holdout", "--delta", "auto"],
