@@ -1,17 +1,26 @@
-"""Reading LeRobotDatasets into arrays for the retrieval engine, and choosing the expert episodes."""
+"""Reading LeRobotDatasets into arrays for the retrieval engine: :func:`load_lerobot_dataset` opens one (its
+files checked first by :mod:`lerobot_sbr.datasets.integrity`), :func:`read_source` reads its states, actions
+and episode layout into :class:`SourceData`. Choosing the expert episodes: :mod:`.expert_episodes`."""
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from lerobot_sbr.datasets.format_versions import hub_old_format_error, old_format_error
+from lerobot_sbr.datasets.format_versions import hub_old_format_error
+from lerobot_sbr.datasets.integrity import (
+    NUMERIC_DTYPES,
+    check_codebase_version,
+    check_episode_metadata,
+    check_local_layout,
+    check_task_indices,
+    find_corrupt_parquet,
+    listed_episodes,
+)
 from lerobot_sbr.engine.standardize import check_finite
 from lerobot_sbr.episode_ranges import expand_ranges, format_ranges, parse_ranges
 from lerobot_sbr.errors import FeatureNotFoundError, SBRError
@@ -80,361 +89,6 @@ class SourceData:
         return sorted(self.episode_lengths)
 
 
-def _check_codebase_version(root: Path, flag: str = "--root", repo_id: str | None = None) -> None:
-    """Raises :class:`SBRError` unless ``root`` holds a LeRobotDataset of format v3.
-
-    Not LeRobot's ``check_version_compatibility``: it lets newer major versions through, only warns on older
-    minor ones, and raises ``NotImplementedError`` for formats before v2.1.
-    """
-    info_path = root / "meta" / "info.json"
-    if not info_path.exists():
-        raise SBRError(
-            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as {flag}."
-        )
-    info = read_json_file(info_path)
-    try:
-        version = info["codebase_version"]
-    except (KeyError, TypeError) as e:
-        raise SBRError(f"{info_path} is corrupt (no codebase_version); re-download or restore it.") from e
-    if not str(version).startswith("v3"):
-        raise old_format_error(root, str(version), repo_id, flag)
-
-
-def _unreadable(path: Path, e: OSError) -> SBRError:
-    """The error for a dataset file that exists but cannot be opened (a permission problem is not corrupt)."""
-    if isinstance(e, PermissionError):
-        return SBRError(
-            f"Dataset file {path} cannot be read: permission denied. Fix its permissions "
-            f"(e.g. chmod u+r {path}) or run as its owner."
-        )
-    return SBRError(f"Dataset file {path} cannot be read ({e}); restore or re-download the dataset.")
-
-
-def read_json_file(path: Path):
-    """A dataset's JSON file, with errors naming it (unreadable, permission, corrupt)."""
-    try:
-        return json.loads(path.read_text())
-    except OSError as e:
-        raise _unreadable(path, e) from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SBRError(f"Dataset file {path} is corrupt ({e}); re-download or restore the dataset.") from e
-
-
-def _read_parquet(path: Path, columns: list[str] | None = None):
-    import pyarrow.parquet as pq
-
-    try:
-        return pq.read_table(path, columns=columns)
-    except OSError as e:
-        if isinstance(e, PermissionError) or not os.access(path, os.R_OK):
-            raise _unreadable(path, PermissionError(str(e))) from e
-        raise SBRError(f"Dataset file {path} is corrupt ({e}); restore or re-download the dataset.") from e
-    except Exception as e:  # ArrowInvalid and friends
-        raise SBRError(
-            f"Dataset file {path} is corrupt ({type(e).__name__}: {e}); restore or re-download the dataset."
-        ) from e
-
-
-def _require(path: Path, what: str, flag: str) -> None:
-    if not path.exists():
-        raise SBRError(
-            f"{path} is missing ({what}); the dataset folder given as {flag} is incomplete. Restore the "
-            "file (or re-download the dataset)."
-        )
-    if not os.access(path, os.R_OK):
-        raise _unreadable(path, PermissionError())
-
-
-_NUMERIC_DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool")
-
-
-def _check_info(info: dict, info_path: Path) -> None:
-    """The info.json fields the loader needs, of the right type."""
-    for key, kind in (("fps", (int, float)), ("features", dict), ("data_path", str)):
-        value = info.get(key)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            raise SBRError(
-                f"{info_path}: {key!r} is {value!r}, not a {'number' if key == 'fps' else kind.__name__}; "
-                "fix the file or restore the dataset."
-            )
-
-
-def _check_data_columns(path: Path, table, features: dict, info_path: Path) -> None:
-    """Each numeric feature of info.json is a numeric column of ``table`` (read from ``path``) with the
-    width info.json says."""
-    import pyarrow as pa
-
-    schema = table.schema
-    for key, ft in features.items():
-        if ft.get("dtype") not in _NUMERIC_DTYPES:
-            continue
-        if key not in schema.names:
-            raise SBRError(f"Data file {path} has no column {key!r}, which {info_path} lists as a feature.")
-        arrow_type = schema.field(key).type
-        base = (
-            arrow_type.value_type
-            if pa.types.is_list(arrow_type) or pa.types.is_fixed_size_list(arrow_type)
-            else arrow_type
-        )
-        if not (pa.types.is_integer(base) or pa.types.is_floating(base) or pa.types.is_boolean(base)):
-            raise SBRError(
-                f"Column {key!r} of {path} holds {arrow_type}, but {info_path} says {ft['dtype']}; the data "
-                "file does not match its metadata. Restore the dataset or fix the column."
-            )
-        width = int(np.prod(ft.get("shape") or [1]))
-        if pa.types.is_fixed_size_list(arrow_type) and arrow_type.list_size != width:
-            raise SBRError(
-                f"Column {key!r} of {path} has width {arrow_type.list_size}, but {info_path} says shape "
-                f"{ft.get('shape')}. Restore the dataset or fix info.json."
-            )
-
-
-def _check_widths(path: Path, table, features: dict) -> None:
-    """The per-row width of each list column agrees with info.json (variable-size lists)."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    for key, ft in features.items():
-        if key not in table.column_names or ft.get("dtype") not in _NUMERIC_DTYPES:
-            continue
-        column = table.column(key)
-        if not pa.types.is_list(column.type) and not pa.types.is_large_list(column.type):
-            continue
-        width = int(np.prod(ft.get("shape") or [1]))
-        lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
-        if len(lengths) and (lengths != width).any():
-            raise SBRError(
-                f"Column {key!r} of {path} has rows of width {sorted(set(lengths.tolist()))[:5]}, but "
-                f"meta/info.json says shape {ft.get('shape')}. Restore the dataset or fix info.json."
-            )
-
-
-# Files named in the one message about missing or damaged files; the rest are counted.
-MAX_LISTED_FILES = 10
-
-
-@dataclass
-class FileProblem:
-    """A data or video file that an episode needs and that is missing, unreadable or damaged.
-
-    Attributes:
-        path: The file, relative to the dataset folder.
-        problem: ``missing``, or what is wrong with it.
-        episodes: The episodes whose frames it holds.
-    """
-
-    path: Path
-    problem: str
-    episodes: set[int] = field(default_factory=set)
-
-
-def check_local_layout(root: Path, flag: str = "--root", exclude: set[int] | None = None) -> set[int]:
-    """Checks a local dataset's files before LeRobot opens it, so a missing or damaged file is named
-    (LeRobot would fall back to the hub, which offline reads as "offline mode is enabled").
-
-    Checked: meta/info.json (fps, features, data_path), meta/stats.json (JSON, when present),
-    meta/tasks.parquet, meta/episodes/*, data/* (columns and widths against info.json), and the data and
-    video files each episode of meta/episodes points to. Missing or damaged data and video files are all
-    found before one error names them (:func:`missing_files_error`).
-
-    Args:
-        root: The dataset folder.
-        flag: The flag that gave it, for messages.
-        exclude: Episodes to leave out (``--exclude-episodes``): their files are not needed.
-
-    Returns:
-        The episodes meta/episodes lists.
-
-    Raises:
-        SBRError: Naming the missing, unreadable or inconsistent file(s) and the fix.
-    """
-    exclude = exclude or set()
-    info_path = root / "meta" / "info.json"
-    info = read_json_file(info_path)
-    _check_info(info, info_path)
-    stats_path = root / "meta" / "stats.json"
-    if stats_path.exists():
-        read_json_file(stats_path)
-    _require(root / "meta" / "tasks.parquet", "the task list", flag)
-    _require(root / "meta" / "episodes", "the episode metadata", flag)
-    episode_files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
-    if not episode_files:
-        raise SBRError(f"{root / 'meta' / 'episodes'} holds no parquet file; restore the episode metadata.")
-    _require(root / "data", "the frames", flag)
-    episodes = [ep for path in episode_files for ep in _read_parquet(path).to_pylist()]
-    listed = {int(ep["episode_index"]) for ep in episodes if "episode_index" in ep}
-    problems: dict[Path, FileProblem] = {}
-    stored = _check_data_files(root, info, info_path, problems)
-    _check_episode_files(
-        root, [ep for ep in episodes if ep.get("episode_index") not in exclude], info, problems
-    )
-    if problems:
-        raise missing_files_error(root, list(problems.values()), flag, listed - exclude)
-    if stored - listed:
-        raise SBRError(
-            f"{root / 'data'} holds episode(s) {sorted(stored - listed)[:10]} that "
-            f"{root / 'meta' / 'episodes'} does not list; the metadata is incomplete. Restore "
-            "meta/episodes or re-record the dataset."
-        )
-    return listed
-
-
-def _check_data_files(root: Path, info: dict, info_path: Path, problems: dict[Path, FileProblem]) -> set[int]:
-    """Reads every data file (LeRobot loads them all, whatever the episodes): columns and widths must match
-    info.json; one that does not read is added to ``problems``. Returns the episodes they hold."""
-    stored: set[int] = set()
-    for path in sorted((root / "data").glob("*/*.parquet")):
-        try:
-            table = _read_parquet(path)
-        except SBRError as e:
-            problems[path] = FileProblem(path.relative_to(root), _problem_of(e))
-            continue
-        _check_data_columns(path, table, info["features"], info_path)
-        _check_widths(path, table, info["features"])
-        if "episode_index" in table.column_names:
-            stored.update(int(e) for e in pa_unique(table.column("episode_index")))
-    return stored
-
-
-def _problem_of(error: SBRError) -> str:
-    """The short reason in a file error: ``corrupt (ArrowInvalid)``, ``unreadable (permission denied)``."""
-    text = str(error)
-    if "permission denied" in text:
-        return "unreadable (permission denied)"
-    cause = error.__cause__
-    return f"corrupt ({type(cause).__name__})" if cause is not None else "corrupt"
-
-
-def missing_files_error(root: Path, problems: list[FileProblem], flag: str, listed: set[int]) -> SBRError:
-    """One error for all the missing or damaged files: how many, which (the first
-    :data:`MAX_LISTED_FILES`), the episodes they hold, and the fixes (restore them, or, for the source
-    dataset, leave those episodes out with ``--exclude-episodes``)."""
-    problems = sorted(problems, key=lambda p: str(p.path))
-    affected = set().union(*(p.episodes for p in problems))
-    shown = [f"{p.path} is {p.problem}{_episodes_note(p.episodes)}" for p in problems[:MAX_LISTED_FILES]]
-    more = len(problems) - len(shown)
-    listing = "; ".join(shown) + (f"; and {more} more" if more else "")
-    count = f"{len(problems)} file{'s' * (len(problems) != 1)} of the dataset at {root} (given as {flag})"
-    episodes = f"episode{'s' * (len(affected) != 1)} {format_ranges(affected)}" if affected else ""
-    text = f"{count} {'are' if len(problems) != 1 else 'is'} missing or damaged"
-    text += f", holding {episodes} ({len(affected)} of {len(listed)})" if affected else ""
-    text += f": {listing}. Restore them (or re-download the dataset)"
-    damaged_data = [p for p in problems if p.problem != "missing" and p.path.parts[0] == "data"]
-    if flag == "--root" and affected and not damaged_data:
-        text += f", or leave those episodes out with --exclude-episodes {format_ranges(affected)}"
-    elif flag == "--root" and damaged_data:
-        text += (
-            "; a damaged data file must be restored or moved out of data/ (then its episodes are missing "
-            "and --exclude-episodes can leave them out)"
-        )
-    return SBRError(text + ".")
-
-
-def _episodes_note(episodes: set[int]) -> str:
-    if not episodes:
-        return ""
-    return f", holding episode{'s' * (len(episodes) != 1)} {format_ranges(episodes)}"
-
-
-def pa_unique(column) -> list:
-    """The distinct values of a pyarrow column."""
-    import pyarrow.compute as pc
-
-    return pc.unique(column).to_pylist()
-
-
-def _check_episode_files(
-    root: Path, episodes: list[dict], info: dict, problems: dict[Path, FileProblem]
-) -> None:
-    """The data file and the video files each episode of meta/episodes names exist and are intact; each one
-    that is not is added to ``problems`` with the episodes it holds."""
-    videos = [k for k, ft in info["features"].items() if ft.get("dtype") == "video"]
-    checked: dict[Path, str | None] = {}
-    for ep in episodes:
-        index = int(ep["episode_index"]) if ep.get("episode_index") is not None else None
-        try:
-            data = root / info["data_path"].format(
-                chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"]
-            )
-        except (KeyError, IndexError, ValueError) as e:
-            raise SBRError(f"{root}/meta/episodes lacks {e} for episode {ep.get('episode_index')}.") from e
-        files = [data]
-        for key in videos:
-            chunk, file = ep.get(f"videos/{key}/chunk_index"), ep.get(f"videos/{key}/file_index")
-            if chunk is not None and file is not None and info.get("video_path"):
-                files.append(
-                    root / info["video_path"].format(video_key=key, chunk_index=chunk, file_index=file)
-                )
-        for path in files:
-            if path not in checked:
-                checked[path] = _file_problem(path)
-            if path in problems or checked[path] is not None:
-                problem = problems.setdefault(path, FileProblem(path.relative_to(root), checked[path] or ""))
-                if index is not None:
-                    problem.episodes.add(index)
-
-
-def _file_problem(path: Path) -> str | None:
-    """What is wrong with a data or video file an episode needs (None: nothing found)."""
-    if not path.exists():
-        return "missing"
-    if not os.access(path, os.R_OK):
-        return "unreadable (permission denied)"
-    if path.suffix == ".mp4":
-        try:
-            check_mp4_boxes(path)
-        except SBRError:
-            return "corrupt (truncated, or no 'moov' box)"
-    return None
-
-
-def check_mp4_boxes(path: Path) -> None:
-    """Checks the top-level boxes of an MP4 file: they must tile the file and include ``moov`` (a file cut
-    short loses its end, and FFmpeg then only says "moov atom not found").
-
-    Raises:
-        SBRError: Naming the file, when it is truncated or has no ``moov`` box.
-    """
-    size = path.stat().st_size
-    types, offset = [], 0
-    try:
-        with open(path, "rb") as f:
-            while offset < size:
-                f.seek(offset)
-                header = f.read(16)
-                if len(header) < 8:
-                    break
-                box_size, box_type = int.from_bytes(header[:4], "big"), header[4:8]
-                if box_size == 1 and len(header) == 16:
-                    box_size = int.from_bytes(header[8:16], "big")
-                elif box_size == 0:
-                    box_size = size - offset
-                if box_size < 8 or offset + box_size > size:
-                    break
-                types.append(box_type)
-                offset += box_size
-    except OSError as e:
-        raise _unreadable(path, e) from e
-    if offset != size or b"moov" not in types:
-        raise SBRError(
-            f"Video file {path} is corrupt (truncated at byte {offset} of {size}, or no 'moov' box), so a "
-            "decoder could not decode it. Restore or re-download the dataset (or re-record the affected "
-            "episodes)."
-        )
-
-
-def find_corrupt_parquet(root: Path) -> tuple[Path, str] | None:
-    """The first parquet file under ``root`` whose footer or row groups cannot be read, with the reason."""
-    import pyarrow.parquet as pq
-
-    for path in sorted(root.rglob("*.parquet")):
-        try:
-            pq.read_table(path)
-        except Exception as e:  # pyarrow raises ArrowInvalid, OSError, ... for damaged files
-            return path, f"{type(e).__name__}: {e}"
-    return None
-
-
 def load_lerobot_dataset(
     repo_id: str,
     root: str | Path | None = None,
@@ -461,8 +115,8 @@ def load_lerobot_dataset(
         root = Path(root)
         if not root.exists():
             raise SBRError(f"Dataset folder {root} does not exist; check {flag} (or drop it to use the hub).")
-        _check_codebase_version(root, flag, repo_id)
-        exclude = set(expand_ranges(ranges, _listed_episodes(root))) if ranges else set()
+        check_codebase_version(root, flag, repo_id)
+        exclude = set(expand_ranges(ranges, listed_episodes(root))) if ranges else set()
         listed = check_local_layout(root, flag, exclude)
         episodes = kept_episodes(listed, exclude) if ranges else None
     elif ranges:
@@ -495,20 +149,8 @@ def load_lerobot_dataset(
             f"Could not load the LeRobotDataset from {where}: {type(e).__name__}: {e}. "
             f"Check the repo id and {flag}; offline, pass the local dataset folder with {flag}."
         ) from e
-    _check_codebase_version(Path(dataset.root), flag)
+    check_codebase_version(Path(dataset.root), flag)
     return dataset
-
-
-def _listed_episodes(root: Path) -> set[int]:
-    """The episodes meta/episodes lists (none when it does not read: :func:`check_local_layout` says why)."""
-    try:
-        return {
-            int(e)
-            for path in sorted((root / "meta" / "episodes").glob("*/*.parquet"))
-            for e in _read_parquet(path, ["episode_index"]).column("episode_index").to_pylist()
-        }
-    except (SBRError, KeyError):
-        return set()
 
 
 def kept_episodes(listed: set[int], exclude: set[int]) -> list[int]:
@@ -525,7 +167,7 @@ def kept_episodes(listed: set[int], exclude: set[int]) -> list[int]:
     return kept
 
 
-def _column(hf_dataset, key: str, n: int) -> np.ndarray:
+def column(hf_dataset, key: str, n: int) -> np.ndarray:
     values = hf_dataset.with_format("numpy", columns=[key])[:][key]
     return np.asarray(values).reshape(n, -1)
 
@@ -535,7 +177,7 @@ def _candidates(features: dict, feature: str) -> list[str]:
     numeric = [
         k
         for k, ft in features.items()
-        if k not in DEFAULT_KEYS and ft.get("dtype") in _NUMERIC_DTYPES and int(np.prod(ft["shape"])) > 1
+        if k not in DEFAULT_KEYS and ft.get("dtype") in NUMERIC_DTYPES and int(np.prod(ft["shape"])) > 1
     ]
     if feature == ACTION:
         return sorted((k for k in numeric if "action" in k), key=len)
@@ -574,8 +216,8 @@ def read_source(dataset, key_map: dict[str, str] | None = None, features: dict |
     n = len(hf)
     if n == 0:
         raise SBRError(f"Dataset {dataset.repo_id} has no frames.")
-    episode_index = _column(hf, "episode_index", n)[:, 0].astype(np.int64)
-    frame_index = _column(hf, "frame_index", n)[:, 0].astype(np.int64)
+    episode_index = column(hf, "episode_index", n)[:, 0].astype(np.int64)
+    frame_index = column(hf, "frame_index", n)[:, 0].astype(np.int64)
     order_ok = np.all(
         (episode_index[1:] > episode_index[:-1])
         | ((episode_index[1:] == episode_index[:-1]) & (frame_index[1:] == frame_index[:-1] + 1))
@@ -585,12 +227,12 @@ def read_source(dataset, key_map: dict[str, str] | None = None, features: dict |
             f"Dataset {dataset.repo_id}: frames are not stored episode by episode in time order; "
             "the data files look corrupt."
         )
-    blocks = [(OBS_STATE, _column(hf, key_map.get(OBS_STATE, OBS_STATE), n).astype(np.float64))]
+    blocks = [(OBS_STATE, column(hf, key_map.get(OBS_STATE, OBS_STATE), n).astype(np.float64))]
     if key_map.get(OBS_ENV_STATE, OBS_ENV_STATE) in own:
         blocks.append(
-            (OBS_ENV_STATE, _column(hf, key_map.get(OBS_ENV_STATE, OBS_ENV_STATE), n).astype(np.float64))
+            (OBS_ENV_STATE, column(hf, key_map.get(OBS_ENV_STATE, OBS_ENV_STATE), n).astype(np.float64))
         )
-    actions = _column(hf, key_map.get(ACTION, ACTION), n).astype(np.float64)
+    actions = column(hf, key_map.get(ACTION, ACTION), n).astype(np.float64)
     lengths: dict[int, int] = {}
     starts: dict[int, int] = {}
     uniq, first, counts = np.unique(episode_index, return_index=True, return_counts=True)
@@ -598,7 +240,7 @@ def read_source(dataset, key_map: dict[str, str] | None = None, features: dict |
         lengths[ep] = count
         starts[ep] = row
     check_episode_metadata(dataset, lengths, starts)
-    check_task_indices(dataset, _column(hf, "task_index", n)[:, 0].astype(np.int64))
+    check_task_indices(dataset, column(hf, "task_index", n)[:, 0].astype(np.int64))
     tasks = {int(ep["episode_index"]): list(ep["tasks"]) for ep in dataset.meta.episodes}
     source = SourceData(
         dataset,
@@ -619,134 +261,3 @@ def read_source(dataset, key_map: dict[str, str] | None = None, features: dict |
         except SBRError as e:
             raise SBRError(f"Dataset {dataset.repo_id} at {dataset.root}: {e}") from e
     return source
-
-
-def check_episode_metadata(dataset, lengths: dict[int, int], starts: dict[int, int]) -> None:
-    """Checks that meta/episodes agrees with the stored frames: the same episodes, and for each its
-    ``length``, ``dataset_from_index`` and ``dataset_to_index`` (the rows it spans).
-
-    Raises:
-        SBRError: Naming the episode, what meta/episodes says and what the data holds.
-    """
-    where = f"Dataset {dataset.repo_id} at {dataset.root}"
-    listed = {int(ep["episode_index"]): ep for ep in dataset.meta.episodes}
-    unlisted = sorted(set(lengths) - set(listed))
-    if unlisted:
-        raise SBRError(
-            f"{where}: the data holds episode(s) {unlisted[:10]} that meta/episodes does not list; the "
-            "metadata is incomplete. Restore meta/episodes or re-record the dataset."
-        )
-    for ep in sorted(lengths):
-        meta = listed[ep]
-        stored = {
-            "length": lengths[ep],
-            "dataset_from_index": starts[ep],
-            "dataset_to_index": starts[ep] + lengths[ep],
-        }
-        for key, value in stored.items():
-            if key in meta and meta[key] is not None and int(meta[key]) != value:
-                raise SBRError(
-                    f"{where}: meta/episodes says episode {ep} has {key} {int(meta[key])}, but the data "
-                    f"holds {value} ({lengths[ep]} frames from row {starts[ep]}). The metadata does not "
-                    "match the data; restore the dataset or re-record the episode."
-                )
-
-
-def check_task_indices(dataset, task_index: np.ndarray) -> None:
-    """Every frame's ``task_index`` has a task in meta/tasks.parquet."""
-    tasks = dataset.meta.tasks
-    known = {int(i) for i in tasks["task_index"]} if tasks is not None else set()
-    unknown = sorted(set(np.unique(task_index).tolist()) - known)
-    if unknown:
-        raise SBRError(
-            f"Dataset {dataset.repo_id} at {dataset.root}: frames have task_index {unknown[:10]}, which "
-            f"meta/tasks.parquet does not list (it has {sorted(known)[:10]}). Restore meta/tasks.parquet "
-            "or re-record the dataset."
-        )
-
-
-def parse_episode_list(
-    text: str, available: set[int] | None = None, flag: str = "--expert-episodes"
-) -> list[int]:
-    """Parses an episode list such as ``--expert-episodes`` (``"0-19,25"``) into sorted indices.
-
-    Args:
-        text: The list.
-        available: The dataset's episodes; a huge range is clipped to them before it is expanded.
-        flag: The flag that gave it, for messages.
-    """
-    return expand_ranges(parse_ranges(text, f"episode list ({flag})"), available)
-
-
-def select_expert_episodes(
-    source: SourceData,
-    episodes: str | None = None,
-    task: str | None = None,
-    success_key: str | None = None,
-) -> list[int]:
-    """Returns the expert episodes of ``source`` chosen by exactly one rule (an expert dataset is handled
-    by the caller)."""
-    chosen = [x is not None for x in (episodes, task, success_key)]
-    if sum(chosen) != 1:
-        raise SBRError(
-            "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
-            "--expert-repo-id or --expert-success-key."
-        )
-    available = set(source.episodes)
-    if episodes is not None:
-        selected = parse_episode_list(episodes, available)
-        unknown = [e for e in selected if e not in available]
-        if unknown:
-            raise SBRError(
-                f"--expert-episodes names episode(s) {unknown[:10]} that the dataset does not have; it has "
-                f"episodes {min(available)}-{max(available)} ({len(available)} in all)."
-            )
-        return selected
-    if task is not None:
-        selected = [ep for ep in source.episodes if task in source.episode_tasks.get(ep, [])]
-        if not selected:
-            all_tasks = sorted({t for ts in source.episode_tasks.values() for t in ts})
-            raise SBRError(f"No episode has the task {task!r}; the dataset's tasks are {all_tasks[:20]}.")
-        return selected
-    features = source.dataset.meta.features
-    if success_key not in features:
-        raise SBRError(
-            f"--expert-success-key {success_key!r} is not a feature of the dataset; it has "
-            f"{sorted(k for k in features if k not in DEFAULT_KEYS)}."
-        )
-    if not _is_boolean_feature(source, success_key):
-        raise SBRError(
-            f"--expert-success-key {success_key!r} is not a per-frame boolean feature (dtype "
-            f"{features[success_key].get('dtype')}, shape {list(features[success_key].get('shape', []))}); "
-            f"the dataset's boolean features are {_boolean_features(source) or 'none'}."
-        )
-    n = len(source.episode_index)
-    values = _column(source.dataset.hf_dataset, success_key, n)[:, 0]
-    selected = []
-    for ep in source.episodes:
-        last_row = source.row_of_episode_start[ep] + source.episode_lengths[ep] - 1
-        if bool(values[last_row]):
-            selected.append(ep)
-    if not selected:
-        raise SBRError(
-            f"No episode ends with a true {success_key!r}, so no expert episode was selected. Pick "
-            "the experts with --expert-episodes or --expert-task instead."
-        )
-    return selected
-
-
-def _is_boolean_feature(source: SourceData, key: str) -> bool:
-    """Whether ``key`` is one value per frame that is a bool, or an integer that is only ever 0 or 1."""
-    ft = source.dataset.meta.features[key]
-    if int(np.prod(ft.get("shape") or [1])) != 1 or key in DEFAULT_KEYS:
-        return False
-    if ft.get("dtype") == "bool":
-        return True
-    if ft.get("dtype") not in ("int8", "int16", "int32", "int64", "uint8"):
-        return False
-    values = _column(source.dataset.hf_dataset, key, len(source.episode_index))
-    return bool(np.isin(values, (0, 1)).all())
-
-
-def _boolean_features(source: SourceData) -> list[str]:
-    return sorted(k for k in source.dataset.meta.features if _is_boolean_feature(source, k))

@@ -11,13 +11,13 @@ from functools import cached_property
 import numpy as np
 
 from lerobot_sbr.datasets.camera_features import ImageFeatureOptions, camera_features
+from lerobot_sbr.datasets.expert_episodes import select_expert_episodes
 from lerobot_sbr.datasets.reading import (
     DEFAULT_KEYS,
     IMAGE_PREFIX,
     SourceData,
     load_lerobot_dataset,
     read_source,
-    select_expert_episodes,
 )
 from lerobot_sbr.datasets.retrieval_output import (
     EXPERT_ROLE,

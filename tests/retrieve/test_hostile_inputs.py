@@ -393,7 +393,7 @@ def test_cache_dir_that_is_a_file(tmp_path):
 
 
 def test_expert_episode_range_is_clipped_before_expanding():
-    from lerobot_sbr.datasets.reading import parse_episode_list
+    from lerobot_sbr.datasets.expert_episodes import parse_episode_list
 
     assert parse_episode_list("0-1000000000", set(range(10))) == [*range(10), 1000000000]
 

@@ -10,7 +10,7 @@ import pytest
 from conftest import FAST_ARGS, Toy, tree_hashes
 from test_hostile_inputs import assert_one_message
 
-from lerobot_sbr.datasets import reading
+from lerobot_sbr.datasets import integrity
 from lerobot_sbr.sim.toy_reach import ToyReachConfig, write_toy_reach_dataset
 
 VIDEO = "videos/observation.images.top/chunk-000/file-{:03d}.mp4"
@@ -71,7 +71,7 @@ def test_every_missing_or_damaged_file_is_named_at_once(cli, broken, tmp_path):
 
 
 def test_the_list_is_cut_with_a_count(cli, broken, tmp_path, monkeypatch):
-    monkeypatch.setattr(reading, "MAX_LISTED_FILES", 2)
+    monkeypatch.setattr(integrity, "MAX_LISTED_FILES", 2)
     result = _retrieve(cli, broken, tmp_path)
     assert_one_message(result, "4 files", DATA.format(7), VIDEO.format(4), "and 2 more")
     assert VIDEO.format(6) not in result.err
