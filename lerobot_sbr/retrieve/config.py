@@ -26,6 +26,7 @@ from lerobot_sbr.engine.ilid import IlidConfig
 from lerobot_sbr.engine.search import SearchConfig
 from lerobot_sbr.engine.world_model_training import WorldModelConfig
 from lerobot_sbr.errors import ParameterError, SBRError
+from lerobot_sbr.retrieve.policy_context import POLICY_CONFIGS
 
 SEED_MAX = 2**32 - 1  # numpy's seeds are 32-bit
 SCRATCH_SIZE_MIN, SCRATCH_SIZE_MAX = 8, 256  # 256: 196 KB per camera frame held in memory
@@ -457,7 +458,7 @@ class OutputConfig:
     # The policy type the output is for: sets context_before/context_after from that policy config's
     # defaults (baku_sbr: 0/9, chunk 10; act_sbr: 0/99, chunk 100; diffusion_sbr: 1/62, 2 observation
     # steps and horizon 64) and names it in the printed Next: command and the dataset card.
-    policy: Literal["baku_sbr", "act_sbr", "diffusion_sbr"] = "baku_sbr"
+    policy: str = "baku_sbr"
     # Context frames (weight 0) before each segment: the policy's observation history - 1 (default: from
     # output.policy).
     context_before: int | None = None
@@ -505,6 +506,12 @@ class OutputConfig:
     def validate(self) -> None:
         if (self.context_before or 0) < 0 or (self.context_after or 0) < 0:
             raise SBRError("--output.context_before and --output.context_after must be >= 0.")
+        if self.policy not in POLICY_CONFIGS:
+            raise SBRError(
+                f"--output.policy must be one of {', '.join(POLICY_CONFIGS)} (the policy type you will train "
+                f"on the output), got {self.policy!r}; for another type set --output.context_before/"
+                "--output.context_after to its observation history - 1 and action chunk - 1."
+            )
         self.resolve_context()
         if self.dry_run_deltas is not None and not self.dry_run:
             raise SBRError(

@@ -18,6 +18,7 @@ from conftest import FAST_ARGS, Toy, run_cli, tree_hashes, write_dataset
 from train_cli import TINY_ACT, lerobot_train, model_dir, output
 
 from lerobot_sbr.constants import SOURCE_EPISODE_KEY, SOURCE_FRAME_KEY
+from lerobot_sbr.retrieve.next_command import OFFLINE_FLAG, imagenet_weights_cached
 from lerobot_sbr.sim.toy_reach import TASK, ToyReachConfig, episode_arrays, generate_episode, toy_features
 
 REPO_ID = "lab/other_names"
@@ -83,7 +84,7 @@ def test_a_mapped_name_that_no_dataset_has_is_refused(other_names, tmp_path):
 @pytest.fixture(scope="module")
 def mapped_run(other_names, tmp_path_factory) -> tuple[Path, dict, str]:
     out = tmp_path_factory.mktemp("mapped") / "out"
-    result = _retrieve(other_names, out, tmp_path_factory.mktemp("cache"), MAPPING)
+    result = _retrieve(other_names, out, tmp_path_factory.mktemp("cache"), MAPPING, "--output.policy=act_sbr")
     assert result.rc == 0, result.err[-5000:]
     return out, json.loads((out / "sbr_report.json").read_text()), result.out
 
@@ -102,6 +103,13 @@ def test_one_mapping_retrieves_with_lerobot_names(other_names, mapped_run):
     # The camera the search cannot use is named, with why, in the summary and the report; never dropped.
     assert f"Cameras not used by the search (used: {OUTPUT_CAMERA}): {UNUSED_CAMERA}" in summary
     assert UNUSED_CAMERA in report["image_features"]["not_used"]
+    # Fitted to act_sbr: 99 context frames after each segment, and the Next: command for it, with the
+    # offline flag where its ImageNet backbone would be downloaded.
+    assert (report["parameters"]["context_before"], report["parameters"]["context_after"]) == (0, 99)
+    lines = summary.splitlines()
+    next_line = next(i for i, line in enumerate(lines) if line.startswith("Next: lerobot-train"))
+    assert "--policy.type=act_sbr" in lines[next_line]
+    assert (OFFLINE_FLAG in " ".join(lines[next_line + 1 : next_line + 2])) == (not imagenet_weights_cached())
     written = LeRobotDataset("lab/other_names_sbr", root=out)
     assert set(STORED_AS.values()).isdisjoint(written.meta.features)
     for key in ("observation.state", "action", OUTPUT_CAMERA, UNUSED_CAMERA):

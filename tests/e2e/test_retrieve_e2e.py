@@ -511,7 +511,8 @@ def test_unweighted_flavour_writes_only_retrieved_frames(cli, fast_args, toy_pla
     card = (tmp_path / "unweighted" / "README.md").read_text()
     assert "No context frames" in card and "--policy.type=act " in card and "Context padding" not in card
     weighted_card = (tmp_path / "weighted" / "README.md").read_text()
-    assert "--policy.type=diffusion_sbr" in weighted_card and "--dataset.root=" in weighted_card
+    assert "--policy.type=baku_sbr" in weighted_card and "--dataset.root=" in weighted_card
+    assert "`--output.policy=TYPE`" in weighted_card  # how to fit the context to act_sbr or diffusion_sbr
     for seg in report["segments"]:
         assert seg["start"] == seg["first_retrieved"] and seg["end"] == seg["last_retrieved"]
         assert seg["num_retrieved"] == seg["end"] - seg["start"] + 1

@@ -57,8 +57,10 @@ def test_unreadable_features_count_as_cameras(tmp_path, torch_hub):
 
 
 @pytest.mark.slow
-def test_the_summary_of_a_camera_run_prints_the_flag_when_offline_needs_it(main_run):
-    out = main_run.result.out
-    next_line = next(i for i, line in enumerate(out.splitlines()) if line.startswith("Next: lerobot-train"))
-    follows = out.splitlines()[next_line + 1 : next_line + 2]
-    assert (OFFLINE_FLAG in " ".join(follows)) == (not imagenet_weights_cached())
+def test_the_summary_of_a_camera_run_names_the_default_policy_without_the_flag(main_run):
+    # baku_sbr (output.policy's default) trains its ResNet-18 from scratch: nothing to download. The flag
+    # for act_sbr's camera runs: tests/e2e/test_feature_names.py.
+    lines = main_run.result.out.splitlines()
+    next_line = next(i for i, line in enumerate(lines) if line.startswith("Next: lerobot-train"))
+    assert "--policy.type=baku_sbr" in lines[next_line]
+    assert OFFLINE_FLAG not in " ".join(lines[next_line:])

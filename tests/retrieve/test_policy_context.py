@@ -53,6 +53,7 @@ def test_an_unknown_policy_is_one_line_and_exit_2(cli):
     result = cli(["retrieve", *BASE, "--output.policy=pi0"])
     assert result.rc == 2 and "Traceback" not in result.err
     assert len(result.err.strip().splitlines()) == 1 and "output.policy" in result.err, result.err
+    assert "baku_sbr, act_sbr, diffusion_sbr" in result.err
 
 
 def test_an_act_sbr_output_has_act_sized_context_and_says_so(cli, toy_plain, tmp_path):
