@@ -9,19 +9,13 @@ The old flag spellings (``--repo-id``, ``--expert-episodes``, a flat ``--config`
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
-import json
-import os
-import tempfile
 from typing import Any
 
-import draccus
-
+from lerobot_sbr.command_config import parsing
+from lerobot_sbr.command_config.parsing import CommandConfig, parse_args
 from lerobot_sbr.errors import ParameterError, SBRError
 from lerobot_sbr.retrieve.config import RetrieveConfig
-from lerobot_sbr.retrieve.config_file import file_legacy_keys, read_config_file
-from lerobot_sbr.retrieve.legacy import translate_argv
+from lerobot_sbr.retrieve.config_file import RETRIEVE_FILE, file_legacy_keys
 from lerobot_sbr.retrieve.unused_flags import given_keys, warn_unused_flags
 
 PROG = "lerobot-sbr retrieve"
@@ -40,32 +34,6 @@ def add_retrieve_parser(sub) -> argparse.ArgumentParser:
     )
 
 
-def _config_path_arg(argv: list[str]) -> tuple[str | None, list[str]]:
-    """The ``--config_path`` value and the arguments without it."""
-    path, rest, i = None, [], 0
-    while i < len(argv):
-        arg = argv[i]
-        if arg.startswith("--config_path="):
-            path = arg.split("=", 1)[1]
-        elif arg == "--config_path":
-            if i + 1 >= len(argv):
-                raise SBRError(
-                    "--config_path needs a file, e.g. --config_path=configs/retrieve/toy_reach.json."
-                )
-            path, i = argv[i + 1], i + 1
-        else:
-            rest.append(arg)
-        i += 1
-    return path, rest
-
-
-def _error_line(stderr: str) -> str:
-    """argparse's message (its last line, without the usage and the program name)."""
-    lines = [line for line in stderr.strip().splitlines() if line.strip()]
-    last = lines[-1] if lines else "cannot parse the arguments"
-    return last.split(": error: ", 1)[-1]
-
-
 def _engine_error(error: BaseException) -> SBRError | None:
     """The SBRError behind a draccus decoding error (the engine configs validate on construction)."""
     while error is not None:
@@ -77,20 +45,7 @@ def _engine_error(error: BaseException) -> SBRError | None:
     return None
 
 
-def _parse(argv: list[str]) -> RetrieveConfig:
-    """draccus's parse of ``argv``, any error as one :class:`SBRError`."""
-    stderr = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(stderr):
-            return draccus.parse(RetrieveConfig, args=argv, prog=PROG, exit_on_error=False)
-    except SystemExit:
-        raise SBRError(f"{_error_line(stderr.getvalue())}; see `{PROG} --help`.") from None
-    except Exception as e:  # draccus raises ArgumentError, DecodingError, ParsingError, DraccusException
-        found = _engine_error(e)
-        if found is not None:
-            raise found from e
-        text = " ".join(str(e).split())
-        raise SBRError(f"{text}; see `{PROG} --help` for the keys and their types.") from e
+RETRIEVE = CommandConfig(RETRIEVE_FILE, _engine_error, example_file="configs/retrieve/toy_reach.json")
 
 
 def parse_config(argv: list[str]) -> RetrieveConfig:
@@ -107,17 +62,10 @@ def parse_config_and_keys(argv: list[str]) -> tuple[RetrieveConfig, set[str]]:
     """:func:`parse_config`, and the dotted keys the arguments and the ``--config_path`` file give (in
     either spelling; :func:`~.unused_flags.given_keys`)."""
     argv = list(argv)
-    path, translated = _config_path_arg(translate_argv(argv))
-    if path is None:
-        return _parse(translated), given_keys(argv)
-    values = read_config_file(path)
-    given = given_keys(argv, values) | file_legacy_keys(path)
-    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as tmp:
-        json.dump(values, tmp)
-    try:
-        return _parse(["--config_path", tmp.name, *translated]), given
-    finally:
-        os.unlink(tmp.name)
+    parsed = parse_args(RETRIEVE, argv)
+    if parsed.file is None:
+        return parsed.config, given_keys(argv)
+    return parsed.config, given_keys(argv, parsed.file_values) | file_legacy_keys(parsed.file)
 
 
 def config_from_args(argv: list[str]) -> RetrieveConfig:
@@ -135,11 +83,10 @@ def config_from_args(argv: list[str]) -> RetrieveConfig:
 
 def print_help() -> None:
     """draccus's ``--help``: every group and choice, with the field comments."""
-    with contextlib.suppress(SystemExit):
-        draccus.parse(RetrieveConfig, args=["--help"], prog=PROG)
-    print(
-        "\nOld spellings still work: --repo-id, --root, --expert-episodes, --delta, --config FILE, ... "
-        "(lerobot_sbr/retrieve/legacy.py lists them)."
+    parsing.print_help(
+        RETRIEVE,
+        "Old spellings still work: --repo-id, --root, --expert-episodes, --delta, --config FILE, ... "
+        "(lerobot_sbr/retrieve/legacy.py lists them).",
     )
 
 

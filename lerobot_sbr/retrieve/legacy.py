@@ -2,44 +2,25 @@
 lines (``--repo-id user/pour_tea --root DIR --expert-episodes 0-19``) and flat ``--config`` files run as
 they are.
 
-Each old flag is one :class:`Alias`: the dotted key it sets, and for a rule or kind flag the ``type`` it
-selects (``--expert-episodes X`` is ``--expert.type=episodes --expert.episodes=X``). Command lines are
-rewritten into dotted arguments (:func:`translate_argv`), flat files into the nested mapping
-(:func:`translate_mapping`); draccus parses the result.
+Each old flag is one :class:`~lerobot_sbr.command_config.spellings.Alias` (``--expert-episodes X`` is
+``--expert.type=episodes --expert.episodes=X``); :data:`SPELLINGS` adds the flags with rules of their own
+(``--delta``, ``--delta-criterion``, the weights flags). :mod:`lerobot_sbr.command_config.spellings` does
+the rewriting.
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass, field
 from typing import Any
 
+from lerobot_sbr.command_config.spellings import Alias, Spellings
+from lerobot_sbr.command_config.spellings import translate_argv as _translate_argv
+from lerobot_sbr.command_config.spellings import translate_mapping as _translate_mapping
 from lerobot_sbr.errors import SBRError
 
 REMOVED = (
     "no measured case favoured it (benchmarks/results/README.md keeps the numbers); drop the flag, or use "
     "lerobot-sbr 0.x for the runs that used it"
 )
-
-
-_PLAIN = re.compile(r"[A-Za-z0-9_./+-][A-Za-z0-9_./+=-]*")
-_YAML_WORDS = {"null", "~", "true", "false", "yes", "no", "on", "off", "y", "n"}
-
-
-@dataclass(frozen=True)
-class Alias:
-    """One old flag.
-
-    Attributes:
-        path: The dotted key it sets (None: the flag only selects ``sets``).
-        kind: ``value`` (one value), ``list`` (values up to the next flag), ``switch`` (no value: true),
-            ``negate`` (no value: false) or ``removed``.
-        sets: Dotted keys the flag also sets, e.g. ``{"expert.type": "episodes"}``.
-    """
-
-    path: str | None
-    kind: str = "value"
-    sets: dict[str, str] = field(default_factory=dict)
 
 
 def _expert(rule: str, key: str) -> Alias:
@@ -106,123 +87,6 @@ ALIASES: dict[str, Alias] = {
 SAME = ("device", "seed")
 
 
-def alias_of(arg: str) -> tuple[str, Alias] | None:
-    """The old flag ``arg`` names (``--repo-id`` or ``--repo_id``, without ``=value``), if it is one."""
-    if not arg.startswith("--") or "." in arg.split("=", 1)[0]:
-        return None
-    name = arg[2:].split("=", 1)[0].replace("-", "_")
-    return (name, ALIASES[name]) if name in ALIASES else None
-
-
-def _values(argv: list[str], i: int, kind: str) -> tuple[list[str], int]:
-    """The values of the flag at ``argv[i]`` and the index after them."""
-    arg = argv[i]
-    if "=" in arg:
-        return [arg.split("=", 1)[1]], i + 1
-    if kind in ("switch", "negate"):
-        return [], i + 1
-    end = i + 1
-    while end < len(argv) and not (argv[end].startswith("--") and len(argv[end]) > 2):
-        end += 1
-        if kind != "list":
-            break
-    if end == i + 1:
-        raise SBRError(f"{arg} needs a value.")
-    return argv[i + 1 : end], end
-
-
-def translate_argv(argv: list[str]) -> list[str]:
-    """``argv`` with every old flag rewritten into dotted ``--key=value`` arguments (others kept as they
-    are; ``--config`` becomes ``--config_path``).
-
-    Raises:
-        SBRError: A removed flag, an old flag without its value, or two expert rules.
-    """
-    keys: dict[str, Any] = {}
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        arg = argv[i]
-        if arg == "--config" or arg.startswith("--config="):
-            out.append(arg.replace("--config", "--config_path", 1))
-            i += 1
-            continue
-        found = alias_of(arg)
-        if found is None:
-            out.append(arg)
-            i += 1
-            continue
-        name, alias = found
-        values, i = _values(argv, i, alias.kind)
-        _set(keys, name, alias, values, f"--{name.replace('_', '-')}")
-    _complete(keys)
-    return [f"--{key}={_text(value)}" for key, value in keys.items()] + out
-
-
-def translate_mapping(values: dict[str, Any], source: str) -> dict[str, Any]:
-    """A flat ``--config`` mapping (old flag names with '_' for '-') as the nested mapping of the tree;
-    keys that are not old flag names (groups, ``device``, ``seed``) are kept as they are."""
-    keys: dict[str, Any] = {}
-    nested: dict[str, Any] = {}
-    for name, value in values.items():
-        if name not in ALIASES or isinstance(
-            value, dict
-        ):  # "search": {...} is the group, "search": "trace" the old flag
-            nested[name] = value
-            continue
-        if value is None:
-            continue
-        alias = ALIASES[name]
-        if alias.kind in ("switch", "negate"):
-            if not isinstance(value, bool):
-                raise SBRError(
-                    f"{source}: {name!r} must be true or false, got {type(value).__name__} {value!r}."
-                )
-            items = [] if value else None
-        else:
-            items = value if isinstance(value, list) and alias.kind == "list" else [value]
-        if items is None:
-            continue
-        _set(keys, name, alias, items, f"{source}: {name!r}")
-    _complete(keys)
-    for key, value in keys.items():
-        node = nested
-        *parents, last = key.split(".")
-        for parent in parents:
-            node = node.setdefault(parent, {})
-            if not isinstance(node, dict):
-                raise SBRError(f"{source}: {parent!r} must be a mapping, got {node!r}.")
-        node[last] = value
-    return nested
-
-
-def _set(keys: dict[str, Any], name: str, alias: Alias, values: list, where: str) -> None:
-    """Adds what one old flag sets to ``keys`` (dotted key -> value)."""
-    if alias.kind == "removed":
-        raise SBRError(f"{where} was removed: {REMOVED}.")
-    if name == "delta":
-        keys.update(_delta_keys(values, where))
-        return
-    if name == "delta_criterion":
-        _check_criterion(values, where)
-        return
-    rule = alias.sets.get("expert.type")
-    if rule and keys.get("expert.type", rule) != rule:
-        raise SBRError(
-            "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
-            "--expert-repo-id or --expert-success-key (or --expert.type)."
-        )
-    keys.update(alias.sets)
-    if name in ("r3m_weights", "resnet_weights"):
-        keys["_weights_kind"] = "r3m18" if name == "r3m_weights" else "resnet18"
-    if alias.kind == "switch":
-        keys[alias.path] = True
-    elif alias.kind == "negate":
-        keys[alias.path] = False
-    else:
-        keys[alias.path] = list(values) if alias.kind == "list" else values[0]
-
-
 def _complete(keys: dict[str, Any]) -> None:
     """What the old flags left implicit: the camera-feature kind their weights imply (r3m18 was the default
     on a dataset with cameras); an expert folder needs the expert dataset."""
@@ -257,15 +121,54 @@ def _check_criterion(values: list, where: str) -> None:
         )
 
 
-def _text(value: Any) -> str:
-    """A value as draccus reads it from the command line (lists in YAML's flow style)."""
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, list):
-        return "[" + ",".join(_text(v) for v in value) + "]"
-    text = str(value)
-    if _PLAIN.fullmatch(text) and text.lower() not in _YAML_WORDS:
-        return text  # choices (--expert.type) are checked before YAML reads the value: they stay as typed
-    return (
-        "'" + text.replace("'", "''") + "'"
-    )  # YAML's quoted string; draccus converts it to the field's type
+def _weights(kind: str):
+    """``--r3m-weights``/``--resnet-weights``: the weights, and the camera-feature kind they imply."""
+
+    def keys(values: list, where: str) -> dict[str, Any]:
+        return {"camera_features.weights": values[0], "_weights_kind": kind}
+
+    return keys
+
+
+def _delta_criterion(values: list, where: str) -> dict[str, Any]:
+    _check_criterion(values, where)
+    return {}
+
+
+SPELLINGS = Spellings(
+    aliases=ALIASES,
+    special={
+        "delta": _delta_keys,
+        "delta_criterion": _delta_criterion,
+        "r3m_weights": _weights("r3m18"),
+        "resnet_weights": _weights("resnet18"),
+    },
+    exclusive={
+        "expert.type": "Choose the expert episodes with exactly one of --expert-episodes, --expert-task, "
+        "--expert-repo-id or --expert-success-key (or --expert.type)."
+    },
+    complete=_complete,
+    renamed={"--config": "--config_path"},
+    removed=REMOVED,
+)
+
+
+def alias_of(arg: str) -> tuple[str, Alias] | None:
+    """The old flag ``arg`` names (``--repo-id`` or ``--repo_id``, without ``=value``), if it is one."""
+    return SPELLINGS.alias_of(arg)
+
+
+def translate_argv(argv: list[str]) -> list[str]:
+    """``argv`` with every old flag rewritten into dotted ``--key=value`` arguments (others kept as they
+    are; ``--config`` becomes ``--config_path``).
+
+    Raises:
+        SBRError: A removed flag, an old flag without its value, or two expert rules.
+    """
+    return _translate_argv(argv, SPELLINGS)
+
+
+def translate_mapping(values: dict[str, Any], source: str) -> dict[str, Any]:
+    """A flat ``--config`` mapping (old flag names with '_' for '-') as the nested mapping of the tree;
+    keys that are not old flag names (groups, ``device``, ``seed``) are kept as they are."""
+    return _translate_mapping(values, source, SPELLINGS)
