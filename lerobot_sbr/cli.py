@@ -30,6 +30,8 @@ COMMANDS = {
     "add-sbr-columns": (add_add_sbr_columns_parser, add_sbr_columns_command),
 }
 NOISY_LOGGERS = ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec")
+# Subcommands whose arguments draccus parses (their own command modules), not argparse.
+DRACCUS_COMMANDS = ("retrieve", "inspect")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if args.command == "retrieve":  # draccus parses the rest (lerobot_sbr.retrieve.command)
+    if args.command in DRACCUS_COMMANDS:
         args.rest = rest
     elif rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

@@ -66,9 +66,10 @@ def write_figures(output_root: Path, docs: Path) -> list[Path]:
 
 def save_recording(output_root: Path, episodes: str, rrd: Path) -> None:
     """`lerobot-sbr inspect OUTPUT --episodes ... --save RRD`."""
-    from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
+    from lerobot_sbr.inspection.command import config_from_args
+    from lerobot_sbr.inspection.recording import run_inspect
 
-    result = run_inspect(InspectOptions(str(output_root), episodes=episodes, save=str(rrd)))
+    result = run_inspect(config_from_args([output_root, "--episodes", episodes, "--save", rrd]))
     logger.info("%s", " ".join(result.lines()))
 
 

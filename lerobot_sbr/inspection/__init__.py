@@ -15,12 +15,13 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from lerobot_sbr.inspection.figures import write_report_figures
-    from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
+    from lerobot_sbr.inspection.config import InspectConfig
+    from lerobot_sbr.inspection.recording import run_inspect
 
-__all__ = ["InspectOptions", "run_inspect", "write_report_figures"]
+__all__ = ["InspectConfig", "run_inspect", "write_report_figures"]
 
 _LAZY = {
-    "InspectOptions": "lerobot_sbr.inspection.recording",
+    "InspectConfig": "lerobot_sbr.inspection.config",
     "run_inspect": "lerobot_sbr.inspection.recording",
     "write_report_figures": "lerobot_sbr.inspection.figures",
 }

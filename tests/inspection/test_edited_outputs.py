@@ -19,8 +19,9 @@ from lerobot_sbr.constants import (
     STEP_KEY,
 )
 from lerobot_sbr.constants import WEIGHT_KEY as WEIGHT
+from lerobot_sbr.inspection.command import config_from_args
 from lerobot_sbr.inspection.output import ALL_SBR_COLUMNS, SBR_COLUMNS, has_sbr_columns
-from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
+from lerobot_sbr.inspection.recording import run_inspect
 
 
 def _open(root: Path, repo_id: str = "test/edited"):
@@ -38,7 +39,7 @@ def _columns(root: Path) -> dict[str, np.ndarray]:
 def _inspect_columns(root: Path, rrd: Path) -> Rrd:
     """Inspects an edited output, checks it is read from its columns, and returns the recording."""
     assert has_sbr_columns(root) and not (root / REPORT_NAME).exists() and not (root / ARRAYS_NAME).exists()
-    result = run_inspect(InspectOptions(str(root), save=str(rrd)))
+    result = run_inspect(config_from_args([root, "--save", rrd]))
     assert "the output dataset's own" in "\n".join(result.lines())
     cols = _columns(root)
     assert result.frames == len(cols[WEIGHT])

@@ -24,9 +24,9 @@ from conftest import MAIN_RUN_ARGS, VENV_BIN, CliResult
 
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.inspection.command import add_inspect_parser, inspect_command
+from lerobot_sbr.inspection.command import config_from_args, inspect_command
 from lerobot_sbr.inspection.output import RETRIEVED
-from lerobot_sbr.inspection.recording import InspectOptions, run_inspect
+from lerobot_sbr.inspection.recording import run_inspect
 
 CAMERA = "/camera/top"
 
@@ -34,9 +34,7 @@ CAMERA = "/camera/top"
 def inspect_cli(args: list) -> CliResult:
     """`lerobot-sbr inspect ARGS` through the subcommand's own parser and handler, with the CLI's error
     handling (SBRError: message on stderr, exit code 2)."""
-    parser = argparse.ArgumentParser(prog="lerobot-sbr")
-    add_inspect_parser(parser.add_subparsers(dest="command", required=True))
-    parsed = parser.parse_args(["inspect", *[str(a) for a in args]])
+    parsed = argparse.Namespace(command="inspect", rest=[str(a) for a in args])
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
@@ -103,7 +101,7 @@ def imperfect_rows_of(arrays: dict, episode: int) -> np.ndarray:
 def full_recording(main_run, tmp_path_factory):
     """Every episode of ``main_run`` logged to an .rrd file and read back."""
     path = tmp_path_factory.mktemp("inspect") / "all.rrd"
-    result = run_inspect(InspectOptions(str(main_run.output_root), save=str(path)))
+    result = run_inspect(config_from_args([main_run.output_root, "--episodes", "all", "--save", path]))
     return result, Rrd(path)
 
 
@@ -316,15 +314,15 @@ def test_damaged_or_old_outputs_are_refused(main_run, tmp_path):
     out = _copy_output(main_run, tmp_path / "old")
     (out / ARRAYS_NAME).unlink()
     with pytest.raises(SBRError, match="no sbr_frames.npz .* older lerobot-sbr"):
-        run_inspect(InspectOptions(str(out), save=str(tmp_path / "x.rrd")))
+        run_inspect(config_from_args([out, "--save", tmp_path / "x.rrd"]))
     (out / ARRAYS_NAME).write_bytes(b"not a zip file")
     with pytest.raises(SBRError, match="is damaged"):
-        run_inspect(InspectOptions(str(out), save=str(tmp_path / "x.rrd")))
+        run_inspect(config_from_args([out, "--save", tmp_path / "x.rrd"]))
     arrays = npz(main_run)
     del arrays["f_values"]
     np.savez(out / ARRAYS_NAME, **arrays)
     with pytest.raises(SBRError, match=r"lacks \['f_values'\]"):
-        run_inspect(InspectOptions(str(out), save=str(tmp_path / "x.rrd")))
+        run_inspect(config_from_args([out, "--save", tmp_path / "x.rrd"]))
 
 
 def test_bad_options_are_refused(main_run, tmp_path):
@@ -337,8 +335,8 @@ def test_bad_options_are_refused(main_run, tmp_path):
     assert result.rc == 2 and "takes a .rrd file" in result.err
     result = inspect_cli([main_run.output_root, "--save", rrd, "--jpeg-quality", "0"])
     assert result.rc == 2 and "--jpeg-quality" in result.err
-    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()):
-        inspect_cli([main_run.output_root, "--save", rrd, "--serve"])
+    result = inspect_cli([main_run.output_root, "--save", rrd, "--serve"])
+    assert result.rc == 2 and "Choose one of --save FILE.rrd, --spawn and --serve" in result.err
     assert not rrd.exists()
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from lerobot_sbr.datasets.retrieval_output import EXPERT_SOURCE, MAIN_SOURCE
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.inspection.episodes import timeline_name
 from lerobot_sbr.inspection.latent_map import latent_map, pca, tsne
 from lerobot_sbr.inspection.output import (
     EXPERT,
@@ -17,7 +18,7 @@ from lerobot_sbr.inspection.output import (
     parse_episode_selection,
     step_color,
 )
-from lerobot_sbr.inspection.recording import lane_classes, timeline_name
+from lerobot_sbr.inspection.recording_logger import lane_classes
 
 
 def _nn_agreement(y: np.ndarray, labels: np.ndarray) -> float:
@@ -112,7 +113,7 @@ def test_frame_table_refuses_inconsistent_arrays():
 
 
 def test_lanes_mark_context_frames_inside_segments():
-    from lerobot_sbr.inspection.recording import EpisodeView
+    from lerobot_sbr.inspection.episodes import EpisodeView
 
     report = {"segments": [{"source_episode": 1, "start": 0, "end": 3, "steps": [0, 1]}]}
     table = frame_table(_arrays(), {"parameters": {}, **report})
