@@ -113,7 +113,8 @@ def _check_item(value: Any, hint: Any, key: str, where: str) -> Any:
 
 
 def _check(cls: type, values: Any, prefix: str, where: str, prog: str) -> dict:
-    """``values`` checked against the dataclass ``cls`` (nulls dropped: the defaults)."""
+    """``values`` checked against the dataclass ``cls`` (a null is None for an optional field, the default
+    for any other)."""
     if not isinstance(values, dict):
         raise SBRError(f"{where}: {prefix or 'the file'!r} must be a mapping, got {values!r}.")
     if issubclass(cls, draccus.ChoiceRegistry) and cls._choice_registry:
@@ -133,6 +134,8 @@ def _check(cls: type, values: Any, prefix: str, where: str, prog: str) -> dict:
             )
         if value is not None:
             checked[name] = _check_value(value, hints[name], key, where, prog)
+        elif _optional(hints[name])[1]:
+            checked[name] = None  # as `--key=null` on the command line
     return checked
 
 
