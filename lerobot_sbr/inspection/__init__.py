@@ -14,8 +14,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from lerobot_sbr.inspection.figures import write_report_figures
     from lerobot_sbr.inspection.config import InspectConfig
+    from lerobot_sbr.inspection.figures import write_report_figures
     from lerobot_sbr.inspection.recording import run_inspect
 
 __all__ = ["InspectConfig", "run_inspect", "write_report_figures"]

@@ -71,13 +71,21 @@ def scaled_size(height: int, width: int, max_size: int | None) -> tuple[int, int
 
 
 def downscale(frame: np.ndarray, max_size: int | None) -> np.ndarray:
-    """A ``(H, W[, C])`` uint8 frame with its longest side at most ``max_size`` (OpenCV's area filter)."""
+    """A ``(H, W[, C])`` uint8 frame with its longest side at most ``max_size``: OpenCV's area filter by the
+    whole factor that fits (its fast case; other factors cost 10x more), then bilinear for the rest (less
+    than 2x, where bilinear does not alias)."""
     import cv2
 
     height, width = scaled_size(frame.shape[0], frame.shape[1], max_size)
     if (height, width) == frame.shape[:2]:
         return frame
-    return cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+    factor = min(frame.shape[0] // height, frame.shape[1] // width)
+    if factor >= 2:
+        size = (frame.shape[1] // factor, frame.shape[0] // factor)
+        frame = cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
+    if (height, width) == frame.shape[:2]:
+        return frame
+    return cv2.resize(frame, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
 def _runs(values: np.ndarray) -> list[tuple[int, int]]:
