@@ -29,9 +29,9 @@ COMMANDS = {
     "inspect": (add_inspect_parser, inspect_command),
     "add-sbr-columns": (add_add_sbr_columns_parser, add_sbr_columns_command),
 }
-# Subcommands whose arguments (everything after the name) go to draccus.
-DRACCUS_COMMANDS = ("retrieve", "make-dataset")
 NOISY_LOGGERS = ("lerobot", "datasets", "huggingface_hub", "urllib3", "fsspec")
+# Subcommands whose arguments draccus parses (their own command modules), not argparse.
+DRACCUS_COMMANDS = ("retrieve", "make-dataset", "inspect")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if args.command in DRACCUS_COMMANDS:  # draccus parses the rest (e.g. lerobot_sbr.retrieve.command)
+    if args.command in DRACCUS_COMMANDS:
         args.rest = rest
     elif rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

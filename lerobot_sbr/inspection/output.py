@@ -381,8 +381,9 @@ def _open_source(output: RetrievalOutput, entry: dict, override: str | None):
         dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"), flag=flag.strip())
     except SBRError as e:
         raise SBRError(f"The {what} of this retrieval cannot be opened: {e}") from e
-    data = read_source(dataset)
-    data.key_map = dict(entry.get("camera_map") or {})
+    key_map = dict(entry.get("feature_map") or entry.get("camera_map") or {})  # output key -> the dataset's
+    data = read_source(dataset, key_map)
+    data.key_map = key_map
     rows = np.asarray(output.arrays["source"]) == int(entry["index"])
     episode = np.asarray(output.arrays["episode_index"])[rows]
     frame = np.asarray(output.arrays["frame_index"])[rows]

@@ -3,8 +3,9 @@
 overrides), then the chosen generator writes the dataset.
 
 The old spellings (``make-dataset metaworld --task pick-place-v3 --n-expert 10 --out DIR``) are rewritten
-by retrieve's :func:`~lerobot_sbr.retrieve.legacy.translate_argv` with this command's aliases; config files
-are read and parse errors worded by the same code as retrieve's. The generators
+by :func:`~lerobot_sbr.command_config.spellings.translate_argv` with this command's aliases; config files
+are read and parse errors worded by the code retrieve and inspect share (:mod:`lerobot_sbr.command_config`).
+The generators
 (:mod:`lerobot_sbr.sim.toy_reach`, :mod:`lerobot_sbr.sim.metaworld_data`,
 :mod:`lerobot_sbr.sim.pointmaze_data`) are imported when the command runs, so parsing imports neither
 MetaWorld nor MuJoCo.
@@ -18,13 +19,14 @@ import re
 
 import draccus
 
+from lerobot_sbr.command_config.config_file import ConfigFileKeys, read_config_file
+from lerobot_sbr.command_config.parsing import CommandConfig, config_path_arg, parse_translated
+from lerobot_sbr.command_config.spellings import translate_argv
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.retrieve.command import config_path_arg, parse_tree
-from lerobot_sbr.retrieve.config_file import read_config_file
-from lerobot_sbr.retrieve.legacy import alias_of, translate_argv
 from lerobot_sbr.sim.make_dataset_config import (
     ALIASES,
     PROG,
+    SPELLINGS,
     GeneratorConfig,
     MakeDatasetConfig,
     MetaWorldGenerator,
@@ -36,6 +38,16 @@ from lerobot_sbr.sim.make_dataset_config import (
 HELP = ("-h", "--help")
 EXAMPLE_FILE = "configs/make_dataset/pointmaze_umaze.yaml"
 _GENERATOR_KEY = re.compile(r"--generator\.([A-Za-z_]+)(=|$)")
+COMMAND = CommandConfig(
+    ConfigFileKeys(
+        MakeDatasetConfig,
+        PROG,
+        SPELLINGS,
+        path_keys=("output.root",),
+        example='{"generator": {"type": "pointmaze"}}',
+    ),
+    example_file=EXAMPLE_FILE,
+)
 
 
 def add_make_dataset_parser(sub) -> argparse.ArgumentParser:
@@ -68,7 +80,7 @@ def _takes_value(arg: str) -> bool:
     """Whether the argument after ``arg`` is its value (a flag without ``=`` that is not a switch)."""
     if not arg.startswith("--") or "=" in arg:
         return False
-    found = alias_of(arg, ALIASES)
+    found = SPELLINGS.alias_of(arg)
     return found is None or found[1].kind != "switch"
 
 
@@ -110,12 +122,10 @@ def config_from_args(argv: list[str]) -> MakeDatasetConfig:
         SBRError: Any parse error (unknown key, another kind's field, wrong type, bad file) or invalid
             value, as one line.
     """
-    path, translated = config_path_arg(translate_argv(_kind_first(list(argv)), ALIASES), EXAMPLE_FILE)
-    values = None
-    if path is not None:
-        values = read_config_file(path, MakeDatasetConfig, ALIASES, ("output.root",), PROG)
+    path, translated = config_path_arg(translate_argv(_kind_first(list(argv)), SPELLINGS), EXAMPLE_FILE)
+    values = None if path is None else read_config_file(path, COMMAND.file)
     _refuse_other_kinds_fields(translated, _chosen_kind(translated, values))
-    config = parse_tree(MakeDatasetConfig, translated, PROG, values)
+    config = parse_translated(COMMAND, translated, path, values).config
     config.validate()
     return config
 

@@ -5,8 +5,9 @@ kind with its own fields, so a field of one kind cannot be given for another; ``
 folder written and ``--seed`` seeds everything. The comment above a field is its ``--help`` text.
 
 The old spellings (``make-dataset metaworld --task pick-place-v3 --n-expert 10 --out DIR``) are the
-:data:`ALIASES` below, rewritten by :func:`lerobot_sbr.retrieve.legacy.translate_argv` with the kind as the
-first argument. Nothing here imports a generator: building the tree needs neither MetaWorld nor MuJoCo.
+:data:`ALIASES` below, rewritten by :func:`lerobot_sbr.command_config.spellings.translate_argv` with the
+kind as the first argument. Nothing here imports a generator: building the tree needs neither MetaWorld
+nor MuJoCo.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import draccus
 
+from lerobot_sbr.command_config.spellings import Alias, Spellings
 from lerobot_sbr.errors import SBRError
-from lerobot_sbr.retrieve.legacy import Alias
 
 if TYPE_CHECKING:
     from lerobot_sbr.sim.metaworld_data import MetaWorldDataConfig
@@ -43,6 +44,7 @@ ALIASES: dict[str, Alias] = {
     "mix": Alias("generator.mix", "list"),
     "maze": Alias("generator.maze"),
 }
+SPELLINGS = Spellings(aliases=ALIASES)
 
 
 @dataclass
@@ -220,7 +222,7 @@ def data_settings(values: Any, kind: str, set_elsewhere: dict[str, str], where: 
     Raises:
         SBRError: Not a mapping, an unknown key, another kind's field, a wrong type or a key the caller sets.
     """
-    from lerobot_sbr.retrieve.config_file import check_mapping
+    from lerobot_sbr.command_config.config_file import check_mapping
 
     if not isinstance(values, dict) or not isinstance(values.get("generator", {}), dict):
         raise SBRError(

@@ -162,3 +162,13 @@ def test_the_renamed_output_trains_act_sbr(mapped_run, tmp_path):
         UNUSED_CAMERA,
     }
     assert set(config["output_features"]) == {"action"}
+
+
+def test_inspect_reads_the_renamed_sources(mapped_run, tmp_path):
+    """inspect opens the source under its own names (the report's ``feature_map``), so its states, actions
+    and camera frames are logged as the output names them."""
+    out, _, _ = mapped_run
+    rrd = tmp_path / "mapped.rrd"
+    result = run_cli(["inspect", out, "--save", rrd, "--episodes", "all"])
+    assert result.rc == 0, result.err[-3000:]
+    assert rrd.stat().st_size > 0
