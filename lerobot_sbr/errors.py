@@ -36,3 +36,49 @@ class FeatureNotFoundError(SBRError):
         super().__init__(message)
         self.feature = feature
         self.candidates = candidates
+
+
+class DatasetFolderError(ParameterError):
+    """A dataset folder (a loader's ``root``) that cannot be read as given, raised by the I/O layer, which
+    names the folder and knows no CLI; the command layer names the flag that gave it.
+
+    Attributes:
+        parameter: ``root``.
+        root: The folder as given (None: the dataset was to come from the hub).
+        use_instead: A folder to pass instead (a converted copy of an old-format dataset), or None.
+    """
+
+    def __init__(self, root, message: str, use_instead=None):
+        super().__init__("root", message)
+        self.root = root
+        self.use_instead = use_instead
+
+
+class MissingFilesError(DatasetFolderError):
+    """Data or video files that episodes of a local dataset need are missing or damaged (all of them in one
+    message); the command layer says how to leave the affected episodes out, where the run can.
+
+    Attributes:
+        affected: The episodes those files hold.
+        damaged_data: Whether a data file is damaged (it must be restored or moved before its episodes can be
+            left out).
+    """
+
+    def __init__(self, root, message: str, affected: set[int], damaged_data: bool):
+        super().__init__(root, message)
+        self.affected = affected
+        self.damaged_data = damaged_data
+
+
+class FeatureMismatchError(SBRError):
+    """Another dataset of a run (an expert dataset, a prior) whose features differ from the main one's,
+    raised by the I/O layer; where only names differ, the command layer says how to map them.
+
+    Attributes:
+        mapping: The mapping that would fix it: ``camera_map``, ``feature_map`` or ``joint_map`` (None: no
+            rename fits).
+    """
+
+    def __init__(self, message: str, mapping: str | None = None):
+        super().__init__(message)
+        self.mapping = mapping

@@ -13,19 +13,19 @@ import hashlib
 import logging
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from lerobot_sbr.datasets.camera_frames import FrameChunk, camera_key, camera_keys, source_chunks
+from lerobot_sbr.datasets.camera_frames import FrameChunk, camera_keys, source_chunks
 from lerobot_sbr.datasets.feature_cache import FeatureCache, default_cache_dir
 from lerobot_sbr.datasets.frame_loader import decoded_chunks, default_decode_workers
 from lerobot_sbr.datasets.reading import SourceData
 from lerobot_sbr.devices import AUTO, resolve_device
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 from lerobot_sbr.frozen_encoders import (
     INPUT_SIZE,
     file_sha256,
@@ -94,19 +94,23 @@ class CameraFeatures:
     stats: dict
 
 
-def resolve_kind(options: ImageFeatureOptions, dataset) -> tuple[str, list[str]]:
-    """The image-feature kind and camera keys to use for ``dataset``."""
-    keys = camera_keys(dataset, options.cameras)
+def resolve_kind(
+    options: ImageFeatureOptions, dataset, key_map: dict[str, str] | None = None
+) -> tuple[str, list[str]]:
+    """The image-feature kind and camera keys (the dataset's own) to use for ``dataset``, whose features
+    ``key_map`` renames (output -> own; :func:`~.camera_frames.camera_keys`)."""
+    keys = camera_keys(dataset, options.cameras, key_map)
     kind = options.kind or ("r3m18" if keys else "none")
     if kind not in IMAGE_FEATURES:
-        raise SBRError(f"Unknown --image-features {kind!r}; choose one of {', '.join(IMAGE_FEATURES)}.")
+        raise ParameterError("kind", f"unknown kind {kind!r}; choose one of {', '.join(IMAGE_FEATURES)}.")
     if kind != "none" and not keys:
-        raise SBRError(
-            f"--image-features {kind} needs cameras, but the dataset has no observation.images.* "
-            "feature; use --image-features none."
+        raise ParameterError(
+            "kind",
+            f"{kind} needs cameras, but the dataset has no video or image feature named (or mapped to) "
+            "observation.images.*; use none.",
         )
     if options.scratch_size < 8:
-        raise SBRError(f"--scratch-size must be >= 8, got {options.scratch_size}.")
+        raise ParameterError("scratch_size", f"must be >= 8, got {options.scratch_size}.")
     return kind, keys if kind != "none" else []
 
 
@@ -118,8 +122,8 @@ def camera_features(source: SourceData, options: ImageFeatureOptions) -> CameraF
     encode, so its rate and ETA are the whole job's.
 
     Raises:
-        SBRError: Unknown kind or cameras, missing weights, or frames that do not decode to the dataset's
-            frame count.
+        ParameterError: Unknown ``kind`` or ``cameras``, a ``scratch_size`` below 8.
+        SBRError: Missing weights, or frames that do not decode to the dataset's frame count.
     """
     job = _Job.make(source, options)
     blocks = {key: job.cache.load(job.fields(key)) for key in job.keys}
@@ -206,9 +210,7 @@ class _Job:
 
     @classmethod
     def make(cls, source: SourceData, options: ImageFeatureOptions) -> _Job:
-        if options.cameras and source.key_map:  # --cameras names the main dataset's keys
-            options = replace(options, cameras=[source.source_key(camera_key(c)) for c in options.cameras])
-        kind, keys = resolve_kind(options, source.dataset)
+        kind, keys = resolve_kind(options, source.dataset, source.key_map)  # cameras: output names
         weights = None if kind in ("none", "scratch") else _weights_path(kind, options)
         weights_id = f"scratch-{options.scratch_size}-{SCRATCH_RESIZE}" if kind == "scratch" else None
         weights_id = file_sha256(weights, 16) if weights is not None else weights_id
@@ -217,7 +219,7 @@ class _Job:
         return cls(source, options, kind, keys, device, weights, weights_id, cache)
 
     def main_key(self, key: str) -> str:
-        """The main dataset's name for this dataset's camera ``key`` (``--camera-map``)."""
+        """The output's name for this dataset's camera ``key`` (a camera or feature map)."""
         return next((main for main, own in self.source.key_map.items() if own == key), key)
 
     def fields(self, key: str, shard: tuple[int, int] | None = None) -> dict:

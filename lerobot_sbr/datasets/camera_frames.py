@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from lerobot_sbr.datasets.reading import IMAGE_PREFIX
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 if TYPE_CHECKING:
     from lerobot_sbr.datasets.reading import SourceData
@@ -24,25 +24,38 @@ def camera_key(name: str) -> str:
     return name if name.startswith(IMAGE_PREFIX) else IMAGE_PREFIX + name
 
 
-def camera_keys(dataset, cameras: list[str] | None = None) -> list[str]:
-    """The dataset's camera features (``observation.images.*``), or the chosen subset, validated.
+def camera_keys(
+    dataset, cameras: list[str] | None = None, key_map: dict[str, str] | None = None
+) -> list[str]:
+    """The dataset's camera features, or the chosen subset, validated, as the dataset's own keys.
+
+    A camera is a video or image feature whose name in the output is ``observation.images.*``: its own name,
+    or the one ``key_map`` renames it to (so ``observation.wrist_rgb`` mapped to
+    ``observation.images.wrist`` is a camera, read from its own key).
 
     Args:
         dataset: A loaded ``LeRobotDataset``.
-        cameras: Keys (full, or the part after ``observation.images.``) to keep; None for all.
+        cameras: Output names (full, or the part after ``observation.images.``) to keep; None for all.
+        key_map: The output's key -> the dataset's, for features stored under other names.
+
+    Raises:
+        ParameterError: For ``cameras``: a name that is not one of the cameras.
     """
-    available = [k for k in dataset.meta.camera_keys if k.startswith(IMAGE_PREFIX)]
+    output_name = {own: output for output, own in (key_map or {}).items()}
+    own_key = {output_name.get(k, k): k for k in dataset.meta.camera_keys}
+    available = [name for name in own_key if name.startswith(IMAGE_PREFIX)]
     if cameras is None:
-        return available
+        return [own_key[name] for name in available]
     chosen = []
     for name in cameras:
         key = camera_key(name)
         if key not in available:
-            raise SBRError(
-                f"--cameras names {name!r}, which the dataset does not have; its cameras are "
-                f"{available or 'none'}."
+            raise ParameterError(
+                "cameras",
+                f"names {name!r}, which is not a camera of the dataset; its cameras are "
+                f"{available or 'none'}.",
             )
-        chosen.append(key)
+        chosen.append(own_key[key])
     return chosen
 
 

@@ -1,5 +1,7 @@
 """LeRobotDataset format versions: lerobot-sbr reads v3.0; a v2.1 dataset is stopped with the exact command
-that converts a copy of it with LeRobot's own converter (the source is never modified)."""
+that converts a copy of it with LeRobot's own converter (the source is never modified). The errors are
+:class:`DatasetFolderError` with the converted copy as ``use_instead``; the command layer says how to
+pass it."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ import json
 import shlex
 from pathlib import Path
 
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import DatasetFolderError
 
 CONVERTER = "python -m lerobot.scripts.convert_dataset_v21_to_v30"
 CONVERTIBLE = "v2.1"
@@ -29,38 +31,43 @@ def conversion_command(repo_id: str, root: Path) -> str:
     )
 
 
-def old_format_error(root: Path, version: str, repo_id: str | None, flag: str) -> SBRError:
+def old_format_error(root: Path, version: str, repo_id: str | None) -> DatasetFolderError:
     """The error for a local dataset of format ``version`` (not v3): for v2.1 the command that converts a copy
-    (or, when that copy exists already, the flag to pass it with), for older formats what to do."""
+    (the copy is ``use_instead``, also when it exists already), for older formats what to do."""
     if version != CONVERTIBLE:
-        return SBRError(
+        return DatasetFolderError(
+            root,
             f"{root} is a LeRobotDataset {version}; lerobot-sbr reads format v3.0 only, and LeRobot converts "
-            f"only v2.1 to v3.0 ({CONVERTER}). Convert it to v2.1 with an older LeRobot release first."
+            f"only v2.1 to v3.0 ({CONVERTER}). Convert it to v2.1 with an older LeRobot release first.",
         )
     target = converted_root(root)
     if _version_of(target) == "v3.0":
-        return SBRError(
-            f"{root} is a LeRobotDataset v2.1, and {target} holds a v3.0 copy of it; pass {flag} {target}."
+        return DatasetFolderError(
+            root, f"{root} is a LeRobotDataset v2.1, and {target} holds a v3.0 copy of it.", target
         )
     repo = repo_id or f"local/{root.name}"
-    return SBRError(
+    return DatasetFolderError(
+        root,
         f"{root} is a LeRobotDataset v2.1; lerobot-sbr reads format v3.0. Convert a copy of it with "
-        f"LeRobot's converter, offline (the source stays as it is): `{conversion_command(repo, root)}`; "
-        f"then pass {flag} {target} (the v2.1 copy the converter leaves at {target}_old can be deleted)."
+        f"LeRobot's converter, offline (the source stays as it is): `{conversion_command(repo, root)}` "
+        f"(the v2.1 copy the converter leaves at {target}_old can be deleted).",
+        target,
     )
 
 
-def hub_old_format_error(repo_id: str, flag: str) -> SBRError:
+def hub_old_format_error(repo_id: str) -> DatasetFolderError:
     """The error for a hub dataset of format v2.1: the command that downloads and converts it into a local
-    folder (the hub repo is not touched), and the flag to pass that folder with."""
+    folder (the hub repo is not touched), which is ``use_instead``."""
     from lerobot.utils.constants import HF_LEROBOT_HOME
 
     target = Path(HF_LEROBOT_HOME) / f"{repo_id}_v3.0"
-    return SBRError(
+    return DatasetFolderError(
+        None,
         f"The hub dataset {repo_id} is a LeRobotDataset v2.1; lerobot-sbr reads format v3.0. Download and "
         f"convert it into a local folder with LeRobot's converter (the hub repo is not changed): "
         f"`{CONVERTER} --repo-id={shlex.quote(repo_id)} --root={shlex.quote(str(target))} "
-        f"--push-to-hub=false`; then pass {flag} {target}."
+        "--push-to-hub=false`.",
+        target,
     )
 
 

@@ -1,7 +1,8 @@
 """Integrity checks of a LeRobotDataset before and after LeRobot opens it: the format version, the local
 files (metadata, data columns and widths, the data and video files each episode needs, MP4 boxes) and the
 agreement of the metadata with the stored frames. Every problem is an :class:`SBRError` naming the file and
-the fix; the folder is named as the caller gave it (``given``)."""
+the fix; a problem with the folder itself is a :class:`DatasetFolderError`, which the command layer words with
+the flag that gave the folder (this layer names no command-line flag)."""
 
 from __future__ import annotations
 
@@ -14,19 +15,21 @@ import numpy as np
 
 from lerobot_sbr.datasets.format_versions import old_format_error
 from lerobot_sbr.episode_ranges import format_ranges
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import DatasetFolderError, MissingFilesError, SBRError
 
 
-def check_codebase_version(root: Path, flag: str = "--root", repo_id: str | None = None) -> None:
-    """Raises :class:`SBRError` unless ``root`` holds a LeRobotDataset of format v3.
+def check_codebase_version(root: Path, repo_id: str | None = None) -> None:
+    """Raises :class:`DatasetFolderError` unless ``root`` holds a LeRobotDataset of format v3.
 
     Not LeRobot's ``check_version_compatibility``: it lets newer major versions through, only warns on older
     minor ones, and raises ``NotImplementedError`` for formats before v2.1.
     """
     info_path = root / "meta" / "info.json"
     if not info_path.exists():
-        raise SBRError(
-            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder as {flag}."
+        raise DatasetFolderError(
+            root,
+            f"{root} is not a LeRobotDataset: {info_path} is missing. Pass the dataset folder itself (the "
+            "one that holds meta/ and data/).",
         )
     info = read_json_file(info_path)
     try:
@@ -34,7 +37,7 @@ def check_codebase_version(root: Path, flag: str = "--root", repo_id: str | None
     except (KeyError, TypeError) as e:
         raise SBRError(f"{info_path} is corrupt (no codebase_version); re-download or restore it.") from e
     if not str(version).startswith("v3"):
-        raise old_format_error(root, str(version), repo_id, flag)
+        raise old_format_error(root, str(version), repo_id)
 
 
 def _unreadable(path: Path, e: OSError) -> SBRError:
@@ -72,11 +75,12 @@ def _read_parquet(path: Path, columns: list[str] | None = None):
         ) from e
 
 
-def _require(path: Path, what: str, flag: str) -> None:
+def _require(root: Path, path: Path, what: str) -> None:
     if not path.exists():
-        raise SBRError(
-            f"{path} is missing ({what}); the dataset folder given as {flag} is incomplete. Restore the "
-            "file (or re-download the dataset)."
+        raise DatasetFolderError(
+            root,
+            f"{path} is missing ({what}); the dataset folder {root} is incomplete. Restore the file (or "
+            "re-download the dataset).",
         )
     if not os.access(path, os.R_OK):
         raise _unreadable(path, PermissionError())
@@ -165,7 +169,7 @@ class FileProblem:
     episodes: set[int] = field(default_factory=set)
 
 
-def check_local_layout(root: Path, flag: str = "--root", exclude: set[int] | None = None) -> set[int]:
+def check_local_layout(root: Path, exclude: set[int] | None = None) -> set[int]:
     """Checks a local dataset's files before LeRobot opens it, so a missing or damaged file is named
     (LeRobot would fall back to the hub, which offline reads as "offline mode is enabled").
 
@@ -176,14 +180,14 @@ def check_local_layout(root: Path, flag: str = "--root", exclude: set[int] | Non
 
     Args:
         root: The dataset folder.
-        flag: The flag that gave it, for messages.
-        exclude: Episodes to leave out (``--exclude-episodes``): their files are not needed.
+        exclude: Episodes to leave out (the loader's ``exclude_episodes``): their files are not needed.
 
     Returns:
         The episodes meta/episodes lists.
 
     Raises:
-        SBRError: Naming the missing, unreadable or inconsistent file(s) and the fix.
+        SBRError: Naming the missing, unreadable or inconsistent file(s) and the fix
+            (:class:`MissingFilesError` for the data and video files of episodes).
     """
     exclude = exclude or set()
     info_path = root / "meta" / "info.json"
@@ -192,12 +196,12 @@ def check_local_layout(root: Path, flag: str = "--root", exclude: set[int] | Non
     stats_path = root / "meta" / "stats.json"
     if stats_path.exists():
         read_json_file(stats_path)
-    _require(root / "meta" / "tasks.parquet", "the task list", flag)
-    _require(root / "meta" / "episodes", "the episode metadata", flag)
+    _require(root, root / "meta" / "tasks.parquet", "the task list")
+    _require(root, root / "meta" / "episodes", "the episode metadata")
     episode_files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
     if not episode_files:
         raise SBRError(f"{root / 'meta' / 'episodes'} holds no parquet file; restore the episode metadata.")
-    _require(root / "data", "the frames", flag)
+    _require(root, root / "data", "the frames")
     episodes = [ep for path in episode_files for ep in _read_parquet(path).to_pylist()]
     listed = {int(ep["episode_index"]) for ep in episodes if "episode_index" in ep}
     problems: dict[Path, FileProblem] = {}
@@ -206,7 +210,7 @@ def check_local_layout(root: Path, flag: str = "--root", exclude: set[int] | Non
         root, [ep for ep in episodes if ep.get("episode_index") not in exclude], info, problems
     )
     if problems:
-        raise missing_files_error(root, list(problems.values()), flag, listed - exclude)
+        raise missing_files_error(root, list(problems.values()), listed - exclude)
     if stored - listed:
         raise SBRError(
             f"{root / 'data'} holds episode(s) {sorted(stored - listed)[:10]} that "
@@ -242,29 +246,24 @@ def _problem_of(error: SBRError) -> str:
     return f"corrupt ({type(cause).__name__})" if cause is not None else "corrupt"
 
 
-def missing_files_error(root: Path, problems: list[FileProblem], flag: str, listed: set[int]) -> SBRError:
+def missing_files_error(root: Path, problems: list[FileProblem], listed: set[int]) -> MissingFilesError:
     """One error for all the missing or damaged files: how many, which (the first
-    :data:`MAX_LISTED_FILES`), the episodes they hold, and the fixes (restore them, or, for the source
-    dataset, leave those episodes out with ``--exclude-episodes``)."""
+    :data:`MAX_LISTED_FILES`), the episodes they hold, and the fix (restore them; the command layer adds how
+    to leave those episodes out, where the run can)."""
     problems = sorted(problems, key=lambda p: str(p.path))
     affected = set().union(*(p.episodes for p in problems))
     shown = [f"{p.path} is {p.problem}{_episodes_note(p.episodes)}" for p in problems[:MAX_LISTED_FILES]]
     more = len(problems) - len(shown)
     listing = "; ".join(shown) + (f"; and {more} more" if more else "")
-    count = f"{len(problems)} file{'s' * (len(problems) != 1)} of the dataset at {root} (given as {flag})"
+    count = f"{len(problems)} file{'s' * (len(problems) != 1)} of the dataset at {root}"
     episodes = f"episode{'s' * (len(affected) != 1)} {format_ranges(affected)}" if affected else ""
     text = f"{count} {'are' if len(problems) != 1 else 'is'} missing or damaged"
     text += f", holding {episodes} ({len(affected)} of {len(listed)})" if affected else ""
     text += f": {listing}. Restore them (or re-download the dataset)"
-    damaged_data = [p for p in problems if p.problem != "missing" and p.path.parts[0] == "data"]
-    if flag == "--root" and affected and not damaged_data:
-        text += f", or leave those episodes out with --exclude-episodes {format_ranges(affected)}"
-    elif flag == "--root" and damaged_data:
-        text += (
-            "; a damaged data file must be restored or moved out of data/ (then its episodes are missing "
-            "and --exclude-episodes can leave them out)"
-        )
-    return SBRError(text + ".")
+    damaged_data = any(p.problem != "missing" and p.path.parts[0] == "data" for p in problems)
+    if damaged_data:
+        text += "; a damaged data file must be restored or moved out of data/ (then its episodes are missing)"
+    return MissingFilesError(root, text + ".", affected, damaged_data)
 
 
 def _episodes_note(episodes: set[int]) -> str:

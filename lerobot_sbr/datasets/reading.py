@@ -23,7 +23,7 @@ from lerobot_sbr.datasets.integrity import (
 )
 from lerobot_sbr.engine.standardize import check_finite
 from lerobot_sbr.episode_ranges import expand_ranges, format_ranges, parse_ranges
-from lerobot_sbr.errors import FeatureNotFoundError, SBRError
+from lerobot_sbr.errors import DatasetFolderError, FeatureNotFoundError, ParameterError, SBRError
 
 logger = logging.getLogger(__name__)
 
@@ -93,7 +93,6 @@ def load_lerobot_dataset(
     repo_id: str,
     root: str | Path | None = None,
     revision: str | None = None,
-    flag: str = "--root",
     exclude_episodes: str | None = None,
 ):
     """Opens a LeRobotDataset (local with ``root``, the hub otherwise) with clear errors for bad input.
@@ -102,22 +101,29 @@ def load_lerobot_dataset(
         repo_id: Dataset repo id.
         root: Local folder, or None for the hub / HF cache.
         revision: Hub revision.
-        flag: The command-line flag that gave ``root``, for messages.
-        exclude_episodes: Episodes to leave out (``--exclude-episodes``, e.g. ``"12,40-45"``): LeRobot opens
-            the others only, and their files need not exist.
+        exclude_episodes: Episodes to leave out (e.g. ``"12,40-45"``): LeRobot opens the others only, and
+            their files need not exist.
+
+    Raises:
+        DatasetFolderError: ``root`` is not a readable LeRobotDataset v3.0 (or, without ``root``, the hub
+            dataset cannot be loaded); :class:`~lerobot_sbr.errors.MissingFilesError` for episodes' files.
+        ParameterError: ``exclude_episodes`` (the parameter) is malformed, names episodes the dataset lacks or
+            leaves none. The command layer words both with the flag that gave the value.
     """
     from lerobot.datasets import LeRobotDataset
     from lerobot.datasets.utils import BackwardCompatibilityError
 
-    ranges = parse_ranges(exclude_episodes, "--exclude-episodes") if exclude_episodes else None
+    ranges = _exclude_ranges(exclude_episodes) if exclude_episodes else None
     episodes = None
     if root is not None:
         root = Path(root)
         if not root.exists():
-            raise SBRError(f"Dataset folder {root} does not exist; check {flag} (or drop it to use the hub).")
-        check_codebase_version(root, flag, repo_id)
+            raise DatasetFolderError(
+                root, f"Dataset folder {root} does not exist; check it (or leave it out to use the hub)."
+            )
+        check_codebase_version(root, repo_id)
         exclude = set(expand_ranges(ranges, listed_episodes(root))) if ranges else set()
-        listed = check_local_layout(root, flag, exclude)
+        listed = check_local_layout(root, exclude)
         episodes = kept_episodes(listed, exclude) if ranges else None
     elif ranges:
         from lerobot.datasets import LeRobotDatasetMetadata
@@ -130,7 +136,7 @@ def load_lerobot_dataset(
     except SBRError:
         raise
     except BackwardCompatibilityError as e:  # a hub dataset of format v2.1
-        raise hub_old_format_error(repo_id, flag) from e
+        raise hub_old_format_error(repo_id) from e
     except Exception as e:  # LeRobot raises many kinds here: hub errors, version errors, parquet errors
         corrupt = find_corrupt_parquet(root) if root is not None else None
         if corrupt is not None:
@@ -139,31 +145,44 @@ def load_lerobot_dataset(
                 "(or re-record the affected episodes)."
             ) from e
         if root is not None:
-            raise SBRError(
+            raise DatasetFolderError(
+                root,
                 f"LeRobot could not open the local dataset at {root} ({type(e).__name__}: {e}); a file it "
-                f"needs is missing, unreadable or inconsistent. Check the folder given as {flag}, or restore "
-                "the dataset."
+                "needs is missing, unreadable or inconsistent. Check the folder, or restore the dataset.",
             ) from e
-        where = f"the hub repo {repo_id}"
-        raise SBRError(
-            f"Could not load the LeRobotDataset from {where}: {type(e).__name__}: {e}. "
-            f"Check the repo id and {flag}; offline, pass the local dataset folder with {flag}."
+        raise DatasetFolderError(
+            None,
+            f"Could not load the LeRobotDataset from the hub repo {repo_id}: {type(e).__name__}: {e}. "
+            "Check the repo id; offline, pass the local dataset folder.",
         ) from e
-    check_codebase_version(Path(dataset.root), flag)
+    check_codebase_version(Path(dataset.root))
     return dataset
 
 
+def _exclude_ranges(text: str) -> list[tuple[int, int]]:
+    """The ranges of an ``exclude_episodes`` list, a malformed one as a :class:`ParameterError`."""
+    try:
+        return parse_ranges(text, "episode list")
+    except SBRError as e:
+        raise ParameterError("exclude_episodes", str(e)) from e
+
+
 def kept_episodes(listed: set[int], exclude: set[int]) -> list[int]:
-    """The listed episodes less ``exclude``, checked: every excluded episode exists, one is left."""
+    """The listed episodes less ``exclude``, checked: every excluded episode exists, one is left.
+
+    Raises:
+        ParameterError: For ``exclude_episodes``.
+    """
     unknown = sorted(exclude - listed)
     if unknown:
-        raise SBRError(
-            f"--exclude-episodes names episode(s) {format_ranges(unknown[:20])} that the dataset does not "
-            f"have; it has episodes {format_ranges(listed)}."
+        raise ParameterError(
+            "exclude_episodes",
+            f"names episode(s) {format_ranges(unknown[:20])} that the dataset does not have; it has episodes "
+            f"{format_ranges(listed)}.",
         )
     kept = sorted(listed - exclude)
     if not kept:
-        raise SBRError("--exclude-episodes leaves no episode of the dataset; leave some in.")
+        raise ParameterError("exclude_episodes", "leaves no episode of the dataset; leave some in.")
     return kept
 
 

@@ -21,7 +21,7 @@ import copy
 
 from lerobot_sbr.datasets.camera_frames import camera_key
 from lerobot_sbr.datasets.reading import DEFAULT_KEYS, IMAGE_PREFIX
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import FeatureMismatchError, SBRError
 
 
 def parse_name_map(
@@ -142,7 +142,8 @@ def check_same_features(
     main_features: dict | None = None,
     key_map: dict[str, str] | None = None,
 ) -> None:
-    """Raises :class:`SBRError` when ``other``'s features or fps differ from the main dataset's.
+    """Raises :class:`SBRError` when ``other``'s features or fps differ from the main dataset's
+    (:class:`FeatureMismatchError` for the features).
 
     The features, after ``camera_map``/``joint_map``, must be equal as LeRobot's ``features_equal_for_merge``
     sees them (dtype, shape, names and video info, video-encoder settings aside), the columns every dataset
@@ -172,10 +173,11 @@ def check_same_features(
             for k in sorted(set(a) & set(b))
             if not features_equal_for_merge({k: a[k]}, {k: b[k]})
         ]
-        hint = _hint(only_main, only_other, differ)
-        raise SBRError(
+        hint, mapping = _hint(only_main, only_other, differ)
+        raise FeatureMismatchError(
             f"{name} does not match the main dataset's features: only in main {only_main}, only in the "
-            f"{what} {only_other}, different {differ}. {hint}"
+            f"{what} {only_other}, different {differ}. {hint}",
+            mapping,
         )
     if main.meta.fps != other.meta.fps:
         raise SBRError(
@@ -184,20 +186,19 @@ def check_same_features(
         )
 
 
-def _hint(only_main: list[str], only_other: list[str], differ: list[str]) -> str:
-    """What to do about a mismatch: a rename flag when one fits, else record with the same robot."""
+def _hint(only_main: list[str], only_other: list[str], differ: list[str]) -> tuple[str, str | None]:
+    """What to do about a mismatch, and the mapping that fits (the command layer names its flag), if one
+    does; else record with the same robot."""
     if any(k.startswith(IMAGE_PREFIX) for k in only_main) and any(
         k.startswith(IMAGE_PREFIX) for k in only_other
     ):
-        return "If a camera is only named differently, map it with --camera-map OTHER=MAIN."
+        return "If a camera is only named differently, map it (a camera map, OTHER=MAIN).", "camera_map"
     if only_main and only_other:
-        return (
-            "If a feature is only named differently, map it with --dataset.feature_map=[OTHER=MAIN] "
-            "(--feature-map OTHER=MAIN)."
-        )
+        return "If a feature is only named differently, map it (a feature map, OTHER=MAIN).", "feature_map"
     if any("names" in d for d in differ):
         return (
-            "If joints are only named differently (same order), map them with --joint-map OTHER=MAIN; "
-            "dimensions in another order need the dataset re-recorded or converted."
+            "If joints are only named differently (same order), map them (a joint map, OTHER=MAIN); "
+            "dimensions in another order need the dataset re-recorded or converted.",
+            "joint_map",
         )
-    return "All datasets of a run must be recorded with the same robot and cameras."
+    return "All datasets of a run must be recorded with the same robot and cameras.", None

@@ -27,7 +27,7 @@ from lerobot_sbr.constants import (
 from lerobot_sbr.datasets.reading import load_lerobot_dataset
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import SBR_FEATURES
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import DatasetFolderError, SBRError
 from lerobot_sbr.retrieve.input_folders import overlaps
 
 logger = logging.getLogger(__name__)
@@ -116,7 +116,11 @@ def add_sbr_columns(
     output_repo_id = output_repo_id or f"{repo_id}_sbr_columns"
     if overlaps(root, out):
         raise SBRError(f"--out {out} is, holds or lies inside --root {root}; choose a folder outside it.")
-    dataset = load_lerobot_dataset(repo_id, root)
+    try:
+        dataset = load_lerobot_dataset(repo_id, root)
+    except DatasetFolderError as e:  # the I/O layer names no flag
+        then = f" Then pass --root {e.use_instead}." if e.use_instead is not None else ""
+        raise SBRError(f"--root: {e}{then}") from e
     _check_columns(dataset, root)
     recover_leftovers(out)
     created = check_output_location(out, force)

@@ -37,7 +37,7 @@ from lerobot_sbr.datasets.retrieval_output import (
     source_entries,
 )
 from lerobot_sbr.episode_ranges import expand_ranges, parse_ranges
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import DatasetFolderError, SBRError
 
 logger = logging.getLogger(__name__)
 
@@ -367,7 +367,7 @@ def _open_source(output: RetrievalOutput, entry: dict, override: str | None):
     from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
 
     name, role = entry["name"], entry["role"]
-    flag = {MAIN_ROLE: "--source-root", EXPERT_ROLE: "--expert-root"}.get(role, f"--prior-root {name}=")
+    flag = {MAIN_ROLE: "--source-root ", EXPERT_ROLE: "--expert-root "}.get(role, f"--prior-root {name}=")
     what = {MAIN_ROLE: "source dataset", EXPERT_ROLE: "expert dataset"}.get(role, f"prior dataset {name}")
     repo_id = entry.get("repo_id")
     root = Path(override) if override else Path(entry["root"]) if entry.get("root") else None
@@ -378,7 +378,12 @@ def _open_source(output: RetrievalOutput, entry: dict, override: str | None):
             f"new location with {flag}FOLDER."
         )
     try:
-        dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"), flag=flag.strip())
+        dataset = load_lerobot_dataset(repo_id, root, entry.get("revision"))
+    except DatasetFolderError as e:  # the I/O layer names no flag: this is the one that gives the folder
+        instead = f"; then pass {flag}{e.use_instead}" if e.use_instead is not None else ""
+        raise SBRError(
+            f"The {what} of this retrieval cannot be opened: {e} ({flag}FOLDER gives its folder{instead}.)"
+        ) from e
     except SBRError as e:
         raise SBRError(f"The {what} of this retrieval cannot be opened: {e}") from e
     data = read_source(dataset)

@@ -17,6 +17,7 @@ from lerobot_sbr.datasets.camera_features import (
     merge_camera_shards,
 )
 from lerobot_sbr.datasets.reading import SourceData
+from lerobot_sbr.retrieve.input_errors import CAMERA_FLAGS, flags_for
 
 logger = logging.getLogger(__name__)
 
@@ -64,7 +65,9 @@ def embed_shards(sources: list[SourceData], image: ImageFeatureOptions, group: P
     image = dataclasses.replace(image, device=group.device, progress=image.progress and group.rank == 0)
     stats: dict = {"processes": group.world}
     for source in sources:
-        for key, value in cache_camera_shard(source, image, group.rank, group.world).items():
+        with flags_for(CAMERA_FLAGS):
+            shard = cache_camera_shard(source, image, group.rank, group.world)
+        for key, value in shard.items():
             stats[key] = stats.get(key, 0) + value
     group.wait()
     if group.rank == 0:

@@ -29,7 +29,7 @@ from lerobot_sbr.datasets.retrieval_output import (
 )
 from lerobot_sbr.datasets.source_matching import check_same_features, output_names, renamed_keys
 from lerobot_sbr.engine.standardize import BlockStandardizer, standardize_actions
-from lerobot_sbr.errors import FeatureNotFoundError, SBRError
+from lerobot_sbr.errors import FeatureMismatchError, FeatureNotFoundError, SBRError
 from lerobot_sbr.retrieve.config import (
     DatasetConfig,
     ExpertConfig,
@@ -38,6 +38,13 @@ from lerobot_sbr.retrieve.config import (
     ExpertSuccessKey,
     ExpertTask,
     PriorsConfig,
+)
+from lerobot_sbr.retrieve.input_errors import (
+    CAMERA_FLAGS,
+    EXPERT_FLAGS,
+    MAIN_FLAGS,
+    flags_for,
+    mismatch_worded,
 )
 from lerobot_sbr.retrieve.input_folders import check_cache_dir
 
@@ -100,12 +107,11 @@ class Pool:
                 if ft.get("dtype") not in ("video", "image") or key in self.cameras or key in unused:
                     continue
                 own = own_names.get(key, key)
-                if not own.startswith(IMAGE_PREFIX):
+                if not key.startswith(IMAGE_PREFIX):  # a camera mapped into observation.images.* is used
+                    held = "" if own == key else f" (the output holds it as {key})"
                     unused[key] = (
-                        f"stored as {own}, outside {IMAGE_PREFIX}*, where the search reads cameras"
-                        if own == key
-                        else f"stored as {own}, outside {IMAGE_PREFIX}*, where the search reads cameras "
-                        "(the output holds it as " + key + ")"
+                        f"stored as {own}{held}, outside {IMAGE_PREFIX}*, where the search reads cameras; "
+                        f"--dataset.feature_map=[{own}={IMAGE_PREFIX}NAME] makes it one"
                     )
                 elif self.image_kind == "none":
                     unused[key] = "camera features are off (--camera_features.type=none)"
@@ -201,22 +207,27 @@ def read_sources(
     """
     check_cache_dir(cache_dir, dataset, expert, priors)
     renames, joints = dataset.renames(), dataset.joint_renames()
-    loaded = load_lerobot_dataset(
-        dataset.repo_id, dataset.root, dataset.revision, exclude_episodes=dataset.exclude_episodes
-    )
+    with flags_for(MAIN_FLAGS):
+        loaded = load_lerobot_dataset(
+            dataset.repo_id, dataset.root, dataset.revision, exclude_episodes=dataset.exclude_episodes
+        )
     main = _read_renamed(loaded, renames, joints, "source dataset")
     others = []
     if isinstance(expert, ExpertDataset):
-        others.append((expert.repo_id, expert.root, "--expert.root", "expert dataset"))
+        others.append((expert.repo_id, expert.root, "expert.root", "expert dataset"))
     for i, repo in enumerate(priors.repo_ids):
-        others.append((repo, priors.root(i), "--priors.roots", f"prior dataset {prior_name(i + 1)}"))
+        others.append((repo, priors.root(i), "priors.roots", f"prior dataset {prior_name(i + 1)}"))
     sources = [main]
-    for repo, root, flag, what in others:
-        other = load_lerobot_dataset(repo, root, flag=flag)
+    for repo, root, key, what in others:
+        with flags_for({"root": key}):
+            other = load_lerobot_dataset(repo, root)
         key_map = renamed_keys(other.meta.features, renames, f"{what} ({repo})")
-        check_same_features(
-            main.dataset, other, what, joint_map=joints, main_features=main.features, key_map=key_map
-        )
+        try:
+            check_same_features(
+                main.dataset, other, what, joint_map=joints, main_features=main.features, key_map=key_map
+            )
+        except FeatureMismatchError as e:
+            raise mismatch_worded(e) from e
         sources.append(_read_renamed(other, renames, joints, what))
     _check_renames_used(renames, sources)
     return sources
@@ -303,12 +314,13 @@ def _chosen_episodes(
     if isinstance(expert, ExpertDataset):
         expert_episodes, imperfect_episodes = sources[EXPERT_SOURCE].episodes, main.episodes
     else:
-        expert_episodes = select_expert_episodes(
-            main,
-            expert.episodes if isinstance(expert, ExpertEpisodes) else None,
-            expert.task if isinstance(expert, ExpertTask) else None,
-            expert.key if isinstance(expert, ExpertSuccessKey) else None,
-        )
+        with flags_for(EXPERT_FLAGS):
+            expert_episodes = select_expert_episodes(
+                main,
+                expert.episodes if isinstance(expert, ExpertEpisodes) else None,
+                expert.task if isinstance(expert, ExpertTask) else None,
+                expert.key if isinstance(expert, ExpertSuccessKey) else None,
+            )
         imperfect_episodes = [ep for ep in main.episodes if ep not in set(expert_episodes)]
     tasks = {t for ep in expert_episodes for t in sources[expert_source].episode_tasks.get(ep, [])}
     first_prior = len(sources) - len(priors.repo_ids)
@@ -383,7 +395,8 @@ def _add_camera_blocks(
         of every kept row, (N, cameras, 3, s, s), or None.
     """
     active = [r is None or bool(r.any()) for r in rows]
-    features = [camera_features(s, options) if a else None for s, a in zip(sources, active, strict=True)]
+    with flags_for(CAMERA_FLAGS):
+        features = [camera_features(s, options) if a else None for s, a in zip(sources, active, strict=True)]
     stats: dict = {}
     for f in filter(None, features):
         for key, value in f.stats.items():

@@ -16,7 +16,7 @@ from lerobot_sbr.datasets.camera_features import (
     merge_camera_shards,
 )
 from lerobot_sbr.datasets.reading import load_lerobot_dataset, read_source
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError, SBRError
 
 EPISODES = 3
 LENGTH = 12
@@ -104,7 +104,7 @@ def test_pretrained_features_and_cameras_subset(video_dataset, tmp_path):
     feats = arrays["observation.images.wrist"]
     assert feats.shape == (EPISODES * LENGTH, 512) and feats.dtype == np.float32
     assert np.isfinite(feats).all() and feats.std(axis=0).max() > 0
-    with pytest.raises(SBRError, match="--cameras names 'side'"):
+    with pytest.raises(ParameterError, match="names .side., which is not a camera"):
         camera_features(_source(video_dataset), ImageFeatureOptions(kind="scratch", cameras=["side"]))
 
 

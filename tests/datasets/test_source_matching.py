@@ -12,7 +12,7 @@ from lerobot_sbr.datasets.source_matching import (
     parse_name_map,
     renamed_keys,
 )
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import FeatureMismatchError, SBRError
 
 CAMERA = "observation.images.top"
 
@@ -44,9 +44,10 @@ def test_same_features_pass_whatever_the_video_encoder_settings():
 def test_features_that_differ_are_named_with_the_dataset():
     renamed = _features(observation__state={"dtype": "float32", "shape": [2], "names": ["y", "x"]})
     with pytest.raises(
-        SBRError, match=r"lab/other.*different \['observation.state \(names\)'\].*--joint-map"
-    ):
+        FeatureMismatchError, match=r"lab/other.*different \['observation.state \(names\)'\].*a joint map"
+    ) as joints:
         check_same_features(_dataset(_features()), _dataset(renamed), "prior dataset p1")
+    assert joints.value.mapping == "joint_map"  # the command layer names its flag
     no_camera = _features()
     del no_camera[CAMERA]
     with pytest.raises(SBRError, match=rf"only in main \['{CAMERA}'\].*same robot and cameras"):
@@ -58,8 +59,11 @@ def test_features_that_differ_are_named_with_the_dataset():
 def test_a_camera_named_otherwise_fails_with_a_hint_then_passes_with_the_map():
     other = _features()
     other["observation.images.wrist"] = other.pop(CAMERA)
-    with pytest.raises(SBRError, match=r"prior dataset p2 \['observation.images.wrist'\].*--camera-map"):
+    with pytest.raises(
+        FeatureMismatchError, match=r"prior dataset p2 \['observation.images.wrist'\].*a camera map"
+    ) as cameras:
         check_same_features(_dataset(_features()), _dataset(other), "prior dataset p2")
+    assert cameras.value.mapping == "camera_map"
     check_same_features(_dataset(_features()), _dataset(other), camera_map={"wrist": "top"})
     renames = feature_renames({}, {"wrist": "top"})
     assert renamed_keys(other, renames, "prior") == {CAMERA: "observation.images.wrist"}

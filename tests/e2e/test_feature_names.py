@@ -103,6 +103,7 @@ def test_one_mapping_retrieves_with_lerobot_names(other_names, mapped_run):
     # The camera the search cannot use is named, with why, in the summary and the report; never dropped.
     assert f"Cameras not used by the search (used: {OUTPUT_CAMERA}): {UNUSED_CAMERA}" in summary
     assert UNUSED_CAMERA in report["image_features"]["not_used"]
+    assert f"--dataset.feature_map=[{UNUSED_CAMERA}=observation.images.NAME]" in summary  # how to use it
     # Fitted to act_sbr: 99 context frames after each segment, and the Next: command for it, with the
     # offline flag where its ImageNet backbone would be downloaded.
     assert (report["parameters"]["context_before"], report["parameters"]["context_after"]) == (0, 99)
@@ -128,6 +129,37 @@ def test_one_mapping_retrieves_with_lerobot_names(other_names, mapped_run):
             a[OUTPUT_CAMERA].numpy(), b["observation.images.head_cam"].numpy(), atol=1e-6
         )
         np.testing.assert_allclose(a[UNUSED_CAMERA].numpy(), b[UNUSED_CAMERA].numpy(), atol=1e-6)
+    assert tree_hashes(other_names.root) == other_names.hashes
+
+
+def test_a_camera_mapped_into_observation_images_is_used(other_names, tmp_path):
+    """``observation.wrist_rgb`` mapped to ``observation.images.wrist`` is a camera of the search (issue 29,
+    item 2): its frames are read from its own key, its features go into the state under the mapped name, and
+    the output holds it under that name with the source's frames."""
+    from lerobot.datasets import LeRobotDataset
+
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    wrist = "observation.images.wrist"
+    mapping = MAPPING.replace("]", f",{UNUSED_CAMERA}={wrist}]")
+    result = _retrieve(other_names, out, cache, mapping)
+    assert result.rc == 0, result.err[-5000:]
+    report = json.loads((out / "sbr_report.json").read_text())
+    assert report["image_features"]["cameras"] == [OUTPUT_CAMERA, wrist]
+    assert not report["image_features"].get("not_used") and "Cameras not used" not in result.out
+    assert report["sources"][0]["feature_map"][wrist] == UNUSED_CAMERA
+    # Each camera's frames were decoded from the source's own key (the feature cache records it).
+    cached = {json.loads(p.read_text()).get("fields", {}).get("camera") for p in cache.rglob("*.json")}
+    assert {"observation.images.head_cam", UNUSED_CAMERA} <= cached, cached
+    written = LeRobotDataset("lab/other_names_sbr", root=out)
+    assert wrist in written.meta.features and UNUSED_CAMERA not in written.meta.features
+    source = LeRobotDataset(REPO_ID, root=other_names.root)
+    segment = report["segments"][0]
+    a = written[written.meta.episodes[segment["output_episode"]]["dataset_from_index"]]
+    b = source[
+        source.meta.episodes[int(a[SOURCE_EPISODE_KEY])]["dataset_from_index"] + int(a[SOURCE_FRAME_KEY])
+    ]
+    np.testing.assert_allclose(a[wrist].numpy(), b[UNUSED_CAMERA].numpy(), atol=1e-6)
+    assert not np.allclose(a[wrist].numpy(), b["observation.images.head_cam"].numpy(), atol=1e-3)
     assert tree_hashes(other_names.root) == other_names.hashes
 
 

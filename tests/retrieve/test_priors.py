@@ -244,7 +244,8 @@ def test_prior_flags_are_checked_before_any_work(cli, toy_plain, tmp_path):
     result, _ = _retrieve(
         cli, toy_plain, tmp_path / "out", [*_prior_args([Toy("lab/x", tmp_path / "nope", {})])]
     )
-    assert result.rc == 2 and "does not exist; check --priors.roots" in result.err
+    assert result.rc == 2 and "--priors.roots (--prior-root): Dataset folder" in result.err
+    assert "does not exist" in result.err
     result, _ = _retrieve(cli, toy_plain, tmp_path / "out", ["--camera-map", "wrist"])
     assert result.rc == 2 and "--dataset.camera_map takes OTHER=MAIN pairs" in result.err
 
