@@ -82,3 +82,21 @@ class FeatureMismatchError(SBRError):
     def __init__(self, message: str, mapping: str | None = None):
         super().__init__(message)
         self.mapping = mapping
+
+
+class OutputExistsError(ParameterError):
+    """The output folder exists and replacing it was not asked for (parameter ``force``), raised by the I/O
+    layer; the command layer names the flag that replaces it and the one that chooses another folder.
+
+    Attributes:
+        root: The output folder.
+    """
+
+    def __init__(self, root, message: str):
+        super().__init__("force", message)
+        self.root = root
+
+
+class StaleOutputError(SBRError):
+    """A side file of a retrieval output (``sbr_frames.npz``) that is damaged or from an older lerobot-sbr,
+    raised by the I/O layer; the fix is to write the output again, which the command layer words."""

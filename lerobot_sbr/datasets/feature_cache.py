@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError
 
 logger = logging.getLogger(__name__)
 
@@ -50,9 +50,10 @@ class FeatureCache:
     def __init__(self, root: str | Path):
         self.root = Path(root)
         if self.root.exists() and not self.root.is_dir():
-            raise SBRError(
-                f"The feature cache folder {self.root} (--cache-dir) is a file; pass a folder, or drop "
-                "--cache-dir to use the default."
+            raise ParameterError(
+                "cache_dir",
+                f"the feature cache folder {self.root} is a file; pass a folder, or leave it out to use the "
+                "default.",
             )
         self.remove_orphans()
 
@@ -109,9 +110,10 @@ class FeatureCache:
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            raise SBRError(
+            raise ParameterError(
+                "cache_dir",
                 f"Cannot create the feature cache folder {self.root} ({os.strerror(e.errno or 0) or e}); "
-                "pass a writable --cache-dir."
+                "pass a writable folder.",
             ) from e
         data_path, meta_path = self._paths(cache_key(fields))
         suffix = f".tmp-{os.getpid()}"
@@ -135,9 +137,10 @@ class FeatureCache:
             tmp_data.unlink(missing_ok=True)
             tmp_meta.unlink(missing_ok=True)
             if isinstance(e, OSError):
-                raise SBRError(
-                    f"Cannot write the feature cache entry {data_path} ({e}); pass a writable --cache-dir "
-                    "with free space."
+                raise ParameterError(
+                    "cache_dir",
+                    f"Cannot write the feature cache entry {data_path} ({e}); pass a writable folder with "
+                    "free space.",
                 ) from e
             raise
         return data_path

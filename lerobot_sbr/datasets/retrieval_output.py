@@ -26,7 +26,7 @@ import numpy as np
 from lerobot_sbr.constants import ARRAYS_NAME, REPORT_NAME
 
 # The card text moved to lerobot_sbr.datasets.dataset_card; re-exported for existing imports.
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import SBRError, StaleOutputError
 
 MAIN_SOURCE = 0  # rows of the source dataset (``source`` column of the arrays)
 EXPERT_SOURCE = 1  # rows of a separate expert dataset (--expert-repo-id)
@@ -290,12 +290,11 @@ class RetrievalArrays(_FieldMapping):
             zipfile.BadZipFile,
             zlib.error,
         ) as e:
-            raise SBRError(f"{path} is damaged ({e}); re-run `lerobot-sbr retrieve` with --force.") from e
+            raise StaleOutputError(f"{path} is damaged ({e}); write the output again.") from e
         missing = [k for k in cls.required() if k not in values]
         if missing:
-            raise SBRError(
-                f"{path} lacks {missing}: it was written by an older lerobot-sbr. Re-run "
-                "`lerobot-sbr retrieve` with --force."
+            raise StaleOutputError(
+                f"{path} lacks {missing}: it was written by an older lerobot-sbr; write the output again."
             )
         values.setdefault("radius", np.float64(np.nan))
         n = len(values["latents"])

@@ -1,9 +1,10 @@
 """Staged outputs: written into a hidden folder next to the target, then moved into place in one rename.
 
-Next to an output ``<parent>/<name>`` a run uses ``.<name>.partial-<pid>`` (what it is writing) and, with
-``--force``, ``.<name>.old-<pid>`` (the output it replaces, for the instant between the two renames). A run
-killed by SIGKILL leaves them behind; :func:`recover_leftovers` (run before each new run) removes staging
-folders whose process is gone and restores a stranded old output when nothing took its place.
+Next to an output ``<parent>/<name>`` a run uses ``.<name>.partial-<pid>`` (what it is writing) and, when it
+replaces one (``force``), ``.<name>.old-<pid>`` (the output it replaces, for the instant between the two
+renames). A run killed by SIGKILL leaves them behind; :func:`recover_leftovers` (run before each new run)
+removes staging folders whose process is gone and restores a stranded old output when nothing took its
+place.
 
 The guarantees: the target is either absent, the old output or the new complete one; nothing is overwritten
 without ``force``, also when another run finished first (checked again at the move); and the log names the
@@ -21,7 +22,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import OutputExistsError, ParameterError, SBRError
 
 logger = logging.getLogger(__name__)
 
@@ -80,17 +81,17 @@ def recover_leftovers(output_root: Path) -> None:
         if not output_root.exists() and not output_root.is_symlink():
             os.replace(path, output_root)
             logger.warning(
-                "Restored %s from %s: a run killed while replacing it (--force) had moved it aside.",
+                "Restored %s from %s: a run killed while replacing it had moved it aside.",
                 output_root,
                 path,
             )
         else:
-            logger.info("Removing %s, the output a killed run had already replaced (--force).", path)
+            logger.info("Removing %s, the output a killed run had already replaced.", path)
             try:
                 _remove(path)
             except OSError as e:
                 logger.warning(
-                    "Cannot remove %s, an output a run with --force replaced: %s. Delete it yourself "
+                    "Cannot remove %s, an output a later run replaced: %s. Delete it yourself "
                     "(chmod -R u+w %s && rm -r %s).",
                     path,
                     os.strerror(e.errno) if e.errno else e,
@@ -102,10 +103,7 @@ def recover_leftovers(output_root: Path) -> None:
 def _refuse_existing(output_root: Path, force: bool, now: bool = False) -> None:
     if (output_root.exists() or output_root.is_symlink()) and not force:
         when = " (another run wrote it while this one was working)" if now else ""
-        raise SBRError(
-            f"Output folder {output_root} already exists{when}; pass --force to replace it, or choose "
-            "another --output-root."
-        )
+        raise OutputExistsError(output_root, f"Output folder {output_root} already exists{when}.")
     if force:
         _refuse_undeletable(output_root)
 
@@ -128,7 +126,8 @@ def _raise(error: OSError) -> None:
 
 
 def _refuse_undeletable(output_root: Path) -> None:
-    """Refuses ``--force`` over an output whose files this process cannot delete (a read-only folder)."""
+    """Refuses to replace (``force``) an output whose files this process cannot delete (a read-only
+    folder)."""
     try:
         folder = undeletable_folder(output_root)
         why = "is read-only: its files cannot be deleted"
@@ -136,9 +135,10 @@ def _refuse_undeletable(output_root: Path) -> None:
         folder = Path(e.filename or output_root)
         why = f"cannot be listed ({os.strerror(e.errno) if e.errno else e}), so it is read-only to this run"
     if folder is not None:
-        raise SBRError(
-            f"--force cannot replace the output folder {output_root}: {folder} {why}. Make it writable "
-            f"(chmod -R u+w {output_root}) or choose another --output-root."
+        raise ParameterError(
+            "force",
+            f"cannot replace the output folder {output_root}: {folder} {why}. Make it writable "
+            f"(chmod -R u+w {output_root}) or choose another output folder.",
         )
 
 
@@ -150,8 +150,10 @@ def check_output_location(output_root: Path, force: bool) -> list[Path]:
         The parent folders this created (removed again by :func:`staged_output` when the run fails).
 
     Raises:
-        SBRError: The output exists without ``force``, or its folder cannot be created (no permission, a
-            read-only or virtual file system, a name too long, a file in the way).
+        OutputExistsError: The output exists without ``force``.
+        ParameterError: For ``force``: the output cannot be deleted; for ``output_root``: its folder cannot
+            be created (no permission, a read-only or virtual file system, a name too long, a file in the
+            way). The command layer words both with its flags.
     """
     output_root = Path(output_root)
     stage = staging_dir(output_root)
@@ -168,9 +170,9 @@ def check_output_location(output_root: Path, force: bool) -> list[Path]:
         reason = os.strerror(e.errno) if e.errno else str(e)
         if e.errno == errno.ENAMETOOLONG:
             reason += f" (the longest allowed name is {_name_max(output_root)} bytes)"
-        raise SBRError(
-            f"Cannot create the output folder {output_root}: {reason}. Choose an --output-root in a "
-            "writable folder."
+        raise ParameterError(
+            "output_root",
+            f"Cannot create the output folder {output_root}: {reason}. Choose one in a writable folder.",
         ) from e
     return missing
 
@@ -227,7 +229,7 @@ def staged_output(output_root: Path, force: bool, created: list[Path] | None = N
     folders are removed and ``output_root`` is left as it was.
 
     Raises:
-        SBRError: ``output_root`` exists without ``force`` (checked again at the move).
+        OutputExistsError: ``output_root`` exists without ``force`` (checked again at the move).
     """
     output_root = Path(output_root)
     recover_leftovers(output_root)
@@ -275,7 +277,7 @@ def _move_into_place(stage: Path, output_root: Path, force: bool) -> None:
 
 
 def _remove_replaced(old: Path, output_root: Path) -> None:
-    """Removes the output that ``--force`` replaced; when it cannot (its permissions changed since
+    """Removes the output that the new one replaced (``force``); when it cannot (its permissions changed since
     :func:`check_output_location`), keeps what is left of it visible as ``<name>.replaced-<pid>`` beside
     the new output and says where."""
     try:
@@ -287,7 +289,7 @@ def _remove_replaced(old: Path, output_root: Path) -> None:
         except OSError:
             kept = old
         raise SBRError(
-            f"Wrote the new output to {output_root}, but --force could not delete the one it replaces: "
+            f"Wrote the new output to {output_root}, but could not delete the one it replaces: "
             f"{os.strerror(e.errno) if e.errno else e}. What is left of it is at {kept}; "
             f"delete it yourself (chmod -R u+w {kept} && rm -r {kept})."
         ) from e

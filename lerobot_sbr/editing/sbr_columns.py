@@ -28,6 +28,7 @@ from lerobot_sbr.datasets.reading import load_lerobot_dataset
 from lerobot_sbr.datasets.staging import check_output_location, recover_leftovers, staged_output
 from lerobot_sbr.datasets.writing import SBR_FEATURES
 from lerobot_sbr.errors import DatasetFolderError, SBRError
+from lerobot_sbr.retrieve.input_errors import output_flags
 from lerobot_sbr.retrieve.input_folders import overlaps
 
 logger = logging.getLogger(__name__)
@@ -123,7 +124,8 @@ def add_sbr_columns(
         raise SBRError(f"--root: {e}{then}") from e
     _check_columns(dataset, root)
     recover_leftovers(out)
-    created = check_output_location(out, force)
+    with output_flags("--force", "--out"):
+        created = check_output_location(out, force)
     values = expert_column_values(root)
     if len(values[WEIGHT_KEY]) != dataset.meta.total_frames:
         raise SBRError(
@@ -131,7 +133,7 @@ def add_sbr_columns(
             f"{dataset.meta.total_frames}; restore the dataset."
         )
     features = {key: (values[key], dict(SBR_FEATURES[key])) for key in SBR_FEATURES}
-    with staged_output(out, force, created) as stage:
+    with output_flags("--force", "--out"), staged_output(out, force, created) as stage:
         add_features(dataset, features, output_dir=stage, repo_id=output_repo_id)
         _add_stats(stage, values)
     logger.debug("Wrote %s with expert-valued sbr.* columns to %s", output_repo_id, out)

@@ -1,4 +1,4 @@
-"""Down-weighting retrieved frames whose actions disagree with the experts' (``--action-agreement``).
+"""Down-weighting retrieved frames whose actions disagree with the experts' (``action_agreement``).
 
 A departure from the paper: state retrieval cannot see action quality, so a retrieved frame on the expert
 path whose recorded action is noise keeps its γ^k weight. Here a ridge regression from states to actions is
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_sbr.engine.delta_selection import weighted_ridge
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError
 
 
 def action_agreement(
@@ -32,12 +32,14 @@ def action_agreement(
         ridge: L2 penalty of the fit.
 
     Raises:
-        SBRError: Fewer expert frames than state dimensions + 1 (the fit is undetermined).
+        ParameterError: For ``action_agreement`` (the command layer names its flag): fewer expert frames than
+            state dimensions + 1 (the fit is undetermined).
     """
     if len(expert_states) <= expert_states.shape[1]:
-        raise SBRError(
-            f"--action-agreement fits actions on {expert_states.shape[1]} state dimensions but has only "
-            f"{len(expert_states)} expert frames; select more experts or drop --action-agreement."
+        raise ParameterError(
+            "action_agreement",
+            f"fits actions on {expert_states.shape[1]} state dimensions but has only "
+            f"{len(expert_states)} expert frames; select more experts or turn it off.",
         )
     coef = weighted_ridge(expert_states, expert_actions, np.ones(len(expert_states)), ridge)
 

@@ -133,7 +133,7 @@ class TrainingLog:
         return (
             f"World-model training ended at loss {last:.4g} (mean of the last {block} steps), "
             f"{last / max(best, 1e-12):.1f}x its best {best:.4g} (steps up to {step}): training was "
-            "unstable and the latents may be poor; try a lower --wm-lr or more --wm-steps."
+            "unstable and the latents may be poor; try a lower learning rate (lr) or more steps (steps)."
         )
 
     def to_dict(self) -> dict:

@@ -37,7 +37,7 @@ from lerobot_sbr.datasets.retrieval_output import (
     source_entries,
 )
 from lerobot_sbr.episode_ranges import expand_ranges, parse_ranges
-from lerobot_sbr.errors import DatasetFolderError, SBRError
+from lerobot_sbr.errors import DatasetFolderError, SBRError, StaleOutputError
 
 logger = logging.getLogger(__name__)
 
@@ -325,7 +325,10 @@ def load_retrieval_output(root: str | Path) -> RetrievalOutput:
             f"{root} has a {REPORT_NAME} but no {ARRAYS_NAME} (the latents and F values inspect shows); "
             "it was written by an older lerobot-sbr. Re-run `lerobot-sbr retrieve` with --force."
         )
-    arrays = RetrievalArrays.load(root)
+    try:
+        arrays = RetrievalArrays.load(root)
+    except StaleOutputError as e:  # the I/O layer names no command line
+        raise SBRError(f"{e} Re-run `lerobot-sbr retrieve` with --force.") from e
     return RetrievalOutput(root, report, arrays)
 
 

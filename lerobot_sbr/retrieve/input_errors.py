@@ -17,6 +17,7 @@ from lerobot_sbr.errors import (
     DatasetFolderError,
     FeatureMismatchError,
     MissingFilesError,
+    OutputExistsError,
     ParameterError,
     SBRError,
 )
@@ -27,11 +28,14 @@ EXCLUDE_KEY = "dataset.exclude_episodes"
 # the camera features); an expert dataset's and a prior's folder: expert.root, priors.roots.
 MAIN_FLAGS = {"root": "dataset.root", "exclude_episodes": EXCLUDE_KEY}
 EXPERT_FLAGS = {"episodes": "expert.episodes", "task": "expert.task", "success_key": "expert.key"}
+OUTPUT_FLAGS = {"force": "output.force", "output_root": "output.root"}
 CAMERA_FLAGS = {
     "kind": "camera_features.type",
     "cameras": "camera_features.cameras",
     "scratch_size": "camera_features.size",
+    "cache_dir": "camera_features.cache_dir",
 }
+CACHE_FLAGS = {"cache_dir": "camera_features.cache_dir"}
 
 
 def flag_value(key: str, value: object) -> str:
@@ -46,6 +50,9 @@ def worded(error: ParameterError, keys: Mapping[str, str]) -> SBRError:
     key = keys.get(error.parameter)
     if key is None:
         return error
+    if isinstance(error, OutputExistsError):
+        other = f", or choose another {flag_names(keys['output_root'])}" if "output_root" in keys else ""
+        return SBRError(f"{error} Pass {flag_names(key)} to replace it{other}.")
     text = f"{flag_names(key)}: {error}"
     if isinstance(error, DatasetFolderError) and error.use_instead is not None:
         text += f" Then pass {flag_value(key, error.use_instead)}."
@@ -77,3 +84,18 @@ def mismatch_worded(error: FeatureMismatchError) -> SBRError:
         return error
     key = f"dataset.{error.mapping}"
     return SBRError(f"{error} The mapping: --{key}=[OTHER=MAIN] ({OLD_FLAGS[key]} OTHER=MAIN).")
+
+
+@contextmanager
+def output_flags(force: str, root: str) -> Iterator[None]:
+    """Words the staging layer's errors (:mod:`lerobot_sbr.datasets.staging`) raised inside with a
+    command's own flags: ``force`` replaces an output, ``root`` chooses the folder (as that command spells
+    them, e.g. ``--force`` and ``--out`` for add-sbr-columns)."""
+    try:
+        yield
+    except OutputExistsError as e:
+        raise SBRError(f"{e} Pass {force} to replace it, or choose another {root}.") from e
+    except ParameterError as e:
+        if e.parameter not in ("force", "output_root"):
+            raise
+        raise e.for_flag(force if e.parameter == "force" else root) from e

@@ -17,6 +17,7 @@ from lerobot_sbr.engine.search import SearchResult
 from lerobot_sbr.engine.segments import Segment, group_segments, retrieved_runs, segment_frame_labels
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.retrieve.config import OutputConfig
+from lerobot_sbr.retrieve.input_errors import flags_for
 from lerobot_sbr.retrieve.output_order import order_output_episodes
 from lerobot_sbr.retrieve.pool import Pool
 
@@ -45,7 +46,8 @@ def agreement_weight(pool: Pool, weight: np.ndarray) -> np.ndarray:
     (``experimental.action_agreement``); a new array."""
     states, actions = pool.standardized
     e, rows = pool.expert_rows, pool.imperfect_rows
-    factor = action_agreement(states[e], actions[e], states[rows], actions[rows])
+    with flags_for({"action_agreement": "experimental.action_agreement"}):
+        factor = action_agreement(states[e], actions[e], states[rows], actions[rows])
     kept = factor[weight > 0]
     logger.info(
         "action agreement: retrieved frames keep %.0f%% of their weight on average (median factor %.2f)",

@@ -24,6 +24,7 @@ from lerobot_sbr import __version__
 from lerobot_sbr.datasets.feature_cache import FeatureCache, cache_key, default_cache_dir
 from lerobot_sbr.engine.world_model_training import EncoderMode, TrainingLog, WorldModelConfig, embed
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.retrieve.input_errors import CACHE_FLAGS, flags_for
 
 logger = logging.getLogger(__name__)
 
@@ -120,7 +121,8 @@ def cached_embed(
     if request.mode == "none":
         latents, log = request.embed(progress)
         return latents, log, False
-    cache = FeatureCache(world_model_cache_dir(cache_dir))
+    with flags_for(CACHE_FLAGS):
+        cache = FeatureCache(world_model_cache_dir(cache_dir))
     fields = entry_fields(request)
     hit = _load(cache, fields, len(request.states))
     if hit is not None:
@@ -128,7 +130,8 @@ def cached_embed(
         hit[1].cached = True
         return hit[0], hit[1], True
     latents, log = request.embed(progress)
-    _save(cache, fields, latents, log)
+    with flags_for(CACHE_FLAGS):
+        _save(cache, fields, latents, log)
     return latents, log, False
 
 

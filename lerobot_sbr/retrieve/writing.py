@@ -15,6 +15,7 @@ from lerobot_sbr.datasets.writing import OutputEpisode, write_dataset
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.inspection.figures import write_report_figures
 from lerobot_sbr.retrieve.config import DatasetConfig, ExpertConfig, OutputConfig, PriorsConfig
+from lerobot_sbr.retrieve.input_errors import OUTPUT_FLAGS, flags_for
 from lerobot_sbr.retrieve.input_folders import input_folders, overlaps
 from lerobot_sbr.retrieve.pool import Pool
 
@@ -69,7 +70,8 @@ def handle_target(
     up, and the folder must be new (or ``--output.force``) and creatable."""
     repo_id, root = resolve_output(dataset, expert, priors, output)
     recover_leftovers(root)
-    return OutputTarget(repo_id, root, check_output_location(root, output.force))
+    with flags_for(OUTPUT_FLAGS):
+        return OutputTarget(repo_id, root, check_output_location(root, output.force))
 
 
 def handle_write(
@@ -99,7 +101,7 @@ def handle_write(
     """
     repo_id, root, created_parents = target
     written = time.perf_counter()
-    with staged_output(root, output.force, created_parents) as stage:
+    with flags_for(OUTPUT_FLAGS), staged_output(root, output.force, created_parents) as stage:
         dataset = write_dataset(
             repo_id,
             stage,

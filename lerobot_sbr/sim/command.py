@@ -21,6 +21,7 @@ import draccus
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.retrieve.command import config_path_arg, parse_tree
 from lerobot_sbr.retrieve.config_file import read_config_file
+from lerobot_sbr.retrieve.input_errors import output_flags
 from lerobot_sbr.retrieve.legacy import alias_of, translate_argv
 from lerobot_sbr.sim.make_dataset_config import (
     ALIASES,
@@ -140,7 +141,8 @@ def make_dataset_command(args: argparse.Namespace) -> int:
     if any(a in HELP for a in argv):
         print_help()
         return 0
-    return make_dataset(config_from_args(argv))
+    with output_flags("--output.force (--force)", "--output.root (--out)"):
+        return make_dataset(config_from_args(argv))
 
 
 def make_dataset(config: MakeDatasetConfig) -> int:

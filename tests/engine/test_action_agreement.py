@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from lerobot_sbr.engine.action_agreement import action_agreement
-from lerobot_sbr.errors import SBRError
+from lerobot_sbr.errors import ParameterError
 
 
 def _policy(states: np.ndarray) -> np.ndarray:
@@ -36,5 +36,6 @@ def test_scale_free():
 
 
 def test_too_few_experts():
-    with pytest.raises(SBRError, match="--action-agreement"):
+    with pytest.raises(ParameterError, match="3 state dimensions but has only 3 expert frames") as error:
         action_agreement(np.zeros((3, 3)), np.zeros((3, 2)), np.zeros((1, 3)), np.zeros((1, 2)))
+    assert error.value.parameter == "action_agreement"  # the command layer names its flag

@@ -153,7 +153,7 @@ def test_a_final_loss_far_above_its_best_warns(caplog):
     assert TrainingLog(losses=climbed).instability_warning() is None
     spiked = falling + [12.9] * 100  # ends at 12.9 against a best of about 1
     message = TrainingLog(losses=spiked).instability_warning()
-    assert message is not None and "12.9" in message and "--wm-lr" in message
+    assert message is not None and "12.9" in message and "lower learning rate (lr)" in message
     assert TrainingLog(losses=spiked).to_dict()["warning"] == message
 
 
