@@ -8,15 +8,18 @@ class SBRError(ValueError):
 class ParameterError(SBRError):
     """A parameter out of range, raised by the engine, which names parameters and knows no CLI.
 
-    The command layer maps ``parameter`` to its flag with :meth:`for_flag`.
+    The command layer maps ``parameter`` to its flag with :meth:`for_flag` (the I/O layer raises it too, for
+    the parameters of its loaders and writers).
 
     Attributes:
-        parameter: The parameter's name in the engine config (e.g. ``delta``).
+        parameter: The parameter's name in the engine config (e.g. ``delta``) or the function's.
+        use_instead: A value to pass instead, when there is one to suggest (the command layer words it).
     """
 
-    def __init__(self, parameter: str, message: str):
+    def __init__(self, parameter: str, message: str, use_instead=None):
         super().__init__(message)
         self.parameter = parameter
+        self.use_instead = use_instead
 
     def for_flag(self, flag: str) -> SBRError:
         """The same message, prefixed with the command-line flag that sets the parameter."""
@@ -49,9 +52,8 @@ class DatasetFolderError(ParameterError):
     """
 
     def __init__(self, root, message: str, use_instead=None):
-        super().__init__("root", message)
+        super().__init__("root", message, use_instead)
         self.root = root
-        self.use_instead = use_instead
 
 
 class MissingFilesError(DatasetFolderError):

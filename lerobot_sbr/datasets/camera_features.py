@@ -107,7 +107,8 @@ def resolve_kind(
         raise ParameterError(
             "kind",
             f"{kind} needs cameras, but the dataset has no video or image feature named (or mapped to) "
-            "observation.images.*; use none.",
+            "observation.images.*.",
+            use_instead="none",
         )
     if options.scratch_size < 8:
         raise ParameterError("scratch_size", f"must be >= 8, got {options.scratch_size}.")

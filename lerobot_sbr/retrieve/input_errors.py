@@ -14,7 +14,6 @@ from contextlib import contextmanager
 
 from lerobot_sbr.episode_ranges import format_ranges
 from lerobot_sbr.errors import (
-    DatasetFolderError,
     FeatureMismatchError,
     MissingFilesError,
     OutputExistsError,
@@ -54,8 +53,8 @@ def worded(error: ParameterError, keys: Mapping[str, str]) -> SBRError:
         other = f", or choose another {flag_names(keys['output_root'])}" if "output_root" in keys else ""
         return SBRError(f"{error} Pass {flag_names(key)} to replace it{other}.")
     text = f"{flag_names(key)}: {error}"
-    if isinstance(error, DatasetFolderError) and error.use_instead is not None:
-        text += f" Then pass {flag_value(key, error.use_instead)}."
+    if error.use_instead is not None:
+        text += f" Pass {flag_value(key, error.use_instead)} instead."
     if isinstance(error, MissingFilesError) and EXCLUDE_KEY in keys.values() and error.affected:
         if error.damaged_data:
             text += f" Episodes whose files are missing can be left out with {flag_names(EXCLUDE_KEY)}."
