@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot_sbr.constants import REPORT_NAME
-from lerobot_sbr.datasets.camera_frames import camera_keys
 from lerobot_sbr.datasets.retrieval_output import MAIN_SOURCE
 from lerobot_sbr.datasets.source_matching import parse_name_map
 from lerobot_sbr.inspection.config import InspectConfig, ServeViewer
@@ -49,7 +48,7 @@ from lerobot_sbr.inspection.output import (
     load_source_datasets,
     resolve_output_root,
 )
-from lerobot_sbr.inspection.recording_logger import RecordingLogger
+from lerobot_sbr.inspection.recording_logger import RecordingLogger, output_cameras
 from lerobot_sbr.inspection.viewer_sinks import open_sink, serve_web_viewer, web_url
 
 logger = logging.getLogger(__name__)
@@ -158,7 +157,7 @@ def _blueprint(output: RetrievalOutput, sources: dict, lmap: LatentMap | None, v
     table = output.table
     interesting = [v for v in views if (table.step[v.rows] >= 0).any()] or views
     return make_blueprint(
-        [camera_name(k) for k in camera_keys(sources[MAIN_SOURCE].dataset)],
+        [camera_name(k) for k in output_cameras(sources[MAIN_SOURCE])],
         interesting[0].timeline if interesting else None,
         None if lmap is None else lmap.description,
         output.report,

@@ -156,7 +156,7 @@ class RecordingLogger:
             ).reshape(-1)
             for s, d in sources.items()
         }
-        self.cameras = camera_keys(sources[MAIN_SOURCE].dataset)
+        self.cameras = output_cameras(sources[MAIN_SOURCE])
         self.num_steps = max(self.table.num_steps, len(self.table.criterion))
 
     def log_static(self, views: list[EpisodeView]) -> None:
@@ -400,3 +400,10 @@ class RecordingLogger:
 def _own_feature(data: SourceData, key: str) -> dict:
     """The feature the output calls ``key``, as the dataset stores it (under its own name)."""
     return data.dataset.meta.features[data.key_map.get(key, key)]
+
+
+def output_cameras(data: SourceData) -> list[str]:
+    """The dataset's cameras under the output's names (a camera stored as ``observation.wrist_rgb`` and
+    mapped to ``observation.images.wrist`` is ``observation.images.wrist``)."""
+    output_name = {own: output for output, own in data.key_map.items()}
+    return [output_name.get(k, k) for k in camera_keys(data.dataset, key_map=data.key_map)]

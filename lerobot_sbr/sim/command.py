@@ -23,6 +23,7 @@ from lerobot_sbr.command_config.config_file import ConfigFileKeys, read_config_f
 from lerobot_sbr.command_config.parsing import CommandConfig, config_path_arg, parse_translated
 from lerobot_sbr.command_config.spellings import translate_argv
 from lerobot_sbr.errors import SBRError
+from lerobot_sbr.retrieve.input_errors import output_flags
 from lerobot_sbr.sim.make_dataset_config import (
     ALIASES,
     PROG,
@@ -150,7 +151,8 @@ def make_dataset_command(args: argparse.Namespace) -> int:
     if any(a in HELP for a in argv):
         print_help()
         return 0
-    return make_dataset(config_from_args(argv))
+    with output_flags("--output.force (--force)", "--output.root (--out)"):
+        return make_dataset(config_from_args(argv))
 
 
 def make_dataset(config: MakeDatasetConfig) -> int:
