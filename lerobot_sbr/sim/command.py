@@ -14,13 +14,11 @@ MetaWorld nor MuJoCo.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import re
-
-import draccus
 
 from lerobot_sbr.command_config.config_file import ConfigFileKeys, read_config_file
 from lerobot_sbr.command_config.parsing import CommandConfig, config_path_arg, parse_translated
+from lerobot_sbr.command_config.parsing import print_help as print_tree_help
 from lerobot_sbr.command_config.spellings import translate_argv
 from lerobot_sbr.errors import SBRError
 from lerobot_sbr.retrieve.input_errors import output_flags
@@ -133,11 +131,10 @@ def config_from_args(argv: list[str]) -> MakeDatasetConfig:
 
 def print_help() -> None:
     """draccus's ``--help``: the generator kinds with their fields, the output and the seed."""
-    with contextlib.suppress(SystemExit):
-        draccus.parse(MakeDatasetConfig, args=["--help"], prog=PROG)
-    print(
-        "\nOld spellings still work: make-dataset KIND --out DIR --n-expert N --task T --mix A B ... "
-        "(lerobot_sbr/sim/make_dataset_config.py lists them)."
+    print_tree_help(
+        COMMAND,
+        "Old spellings still work: make-dataset KIND --out DIR --n-expert N --task T --mix A B ... "
+        "(lerobot_sbr/sim/make_dataset_config.py lists them).",
     )
 
 
